@@ -1,0 +1,44 @@
+# Set-up and the project's main jobs.  Every target installs what it needs the first time
+# (Debian packages, the venv, an editable install) and skips that afterwards.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-numba \
+                python3-matplotlib python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+export FEM_POROIB_CACHE ?= $(CURDIR)/.cache
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
+NP ?= 2
+MPIRUN := mpirun -n $(NP)
+
+.PHONY: setup radial test benchmark clean
+setup: $(VENV)/.installed
+
+$(VENV)/.apt:
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+	/usr/bin/python3 -m venv --system-site-packages $(VENV)
+	touch $@
+
+$(VENV)/.installed: $(VENV)/.apt pyproject.toml
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -c "import fem_poroib, dolfinx; print('fem_poroib ready on dolfinx', dolfinx.__version__)"
+	touch $@
+
+# The main job: the paper's radial validation under MPI, printing its error table.
+radial: setup
+	$(MPIRUN) $(PY) demos/radial_relaxation.py --N 128 --t-end 0.1
+
+test: setup
+	$(PY) -m pytest -q tests
+
+benchmark: setup
+	$(PY) benchmarks/step_cost.py
+
+clean:
+	rm -rf $(VENV) .cache

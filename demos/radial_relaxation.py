@@ -1,0 +1,164 @@
+# # Radial relaxation of a poroelastic disk
+#
+# The validation problem of Strychalski, Copos, Lewis & Guy (2015), Section 3.  A disk of
+# radius R = 0.3, centred in the periodic box [0, 1]², is expanded uniformly,
+# q(r, 0) = 10⁻⁴ r (eq. 45), and relaxes back through the fluid it drags.  In the continuum
+# the fluid stays at rest and the radial displacement obeys
+#
+#     ξ q_t = (2μ_E + λ_E)(q_rr + q_r/r − q/r²),   (2μ_E + λ_E) q_r + λ_E q/r = 0 at r = R,
+#
+# (eqs. 43–44), whose solution we know as a Bessel series and from the paper's refined 1-D
+# finite-difference solver.  This demo illustrates:
+#
+# * building the network from a gmsh mesh of the disk (edge ≈ grid spacing h = 1/N);
+# * forces from a UFL strain energy (neo-Hookean by default, eq. 20; linear, eq. 21);
+# * the FFT Stokes solver and the Peskin kernels coupling network and fluid;
+# * the fractional-step integrator of Sec. 2.4 with a time step derived from the
+#   discretisation (power iteration on the linearised step);
+# * normalised L2/L∞ errors against the reference over time, as in the paper's Fig. 4.
+#
+# Run it serially or in parallel; the saved displacement is the same to rounding:
+#
+#     python3 demos/radial_relaxation.py --N 64
+#     mpirun -n 2 python3 demos/radial_relaxation.py --N 128 --save out/radial.npz
+
+# +
+import sys
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_poroib import meshes
+from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
+from fem_poroib.errors import check
+from fem_poroib.forces import MATERIALS, HyperelasticForce, get_material
+from fem_poroib.integrators import Simulation
+from fem_poroib.io import network_state, save_npz_atomic
+from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
+from fem_poroib.reference import RadialExact, RadialFD, RadialProblem
+from fem_poroib.structures import Network
+from fem_poroib.system import FluidCoupling, PoroelasticSystem
+
+CENTER = (0.5, 0.5)
+MU_FLUID = 1.0
+REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
+# -
+
+# ## The scene
+#
+# Everything the run contains is built here: the network mesh and its displacement, the
+# material, the fluid grid and kernel, and the integrator.  `setup` is what the tests and
+# the convergence study call.
+
+
+# +
+def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, comm=MPI.COMM_WORLD,
+          failure_path=None):
+    problem = problem or RadialProblem()
+    check(isinstance(N, int) and N >= 16, "N", "grid size must be an even integer >= 16", N)
+    msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
+    network = Network(msh)
+    center = np.asarray(CENTER)
+    network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
+    material = get_material(model, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
+    force = HyperelasticForce(network, material)
+    fluid = FluidCoupling.build(N, mu=MU_FLUID, L=1.0, kernel=kernel, comm=comm)
+    system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
+
+    def write_state(path, extra):
+        state = network_state(network, center=center, **extra)
+        if state is not None:
+            save_npz_atomic(path, **state)
+
+    sim = Simulation(system, dt=dt, failure_path=failure_path, writer=write_state)
+    return sim, problem
+
+
+# -
+
+# ## Errors against the reference
+#
+# At each node the reference displacement is q(|s − c|, t) in the radial direction.  The
+# error is the vector difference; L∞ is its largest length and L2 its area-weighted RMS
+# (weights dA_k), both divided by the largest initial displacement a·R = 3·10⁻⁵.
+
+
+# +
+def errors(sim, problem, reference, t):
+    net = sim.system.network
+    s = net.s - np.asarray(CENTER)
+    r = np.linalg.norm(s, axis=1)
+    qr = reference(r, t)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q_ref = np.where(r[:, None] > 0, s * (qr / np.where(r > 0, r, 1.0))[:, None], 0.0)
+    e2 = np.sum((net.q_owned - q_ref) ** 2, axis=1)
+    comm = net.comm
+    l2 = np.sqrt(comm.allreduce(float(np.sum(e2 * net.dA)), op=MPI.SUM) / net.reference_volume)
+    linf = np.sqrt(comm.allreduce(float(e2.max()) if e2.size else 0.0, op=MPI.MAX))
+    return l2 / problem.q_max, linf / problem.q_max
+
+
+# -
+
+# ## Running it
+
+
+# +
+def main(argv=None):
+    quiet_logging()
+    parser = ArgumentParser(prog="radial_relaxation.py", description=__doc__)
+    parser.add_argument("--N", type=int, default=64, help="grid points per direction (even, >= 16)")
+    parser.add_argument("--model", choices=sorted(MATERIALS), default="neo-hookean")
+    parser.add_argument("--kernel", choices=sorted(KERNELS), default=DEFAULT_KERNEL)
+    parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
+    parser.add_argument("--dt", type=float, default=None, help="time step (default: half the estimated stable step)")
+    parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
+                        help="Bessel series (default) or the paper's refined 1-D finite differences")
+    parser.add_argument("--save", default=None, help="write the final state to this .npz file")
+    args = parser.parse_args(argv)
+    check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
+    check(args.dt is None or args.dt > 0, "dt", "time step must be > 0", args.dt)
+    check(args.save is None or args.save.endswith(".npz"), "save", "output file name must end in .npz", args.save)
+    comm = MPI.COMM_WORLD
+    say = print if comm.rank == 0 else (lambda *a, **k: None)
+
+    failure_path = args.save[:-4] + ".last_good.npz" if args.save else "radial_relaxation.last_good.npz"
+    t_setup = time.perf_counter()
+    sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, comm=comm,
+                         failure_path=failure_path)
+    t_setup = time.perf_counter() - t_setup
+    reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
+    net = sim.system.network
+    times = [t for t in REPORT_TIMES if t < args.t_end - 1e-12] + [args.t_end]
+    steps_needed = round(args.t_end / sim.dt)
+    say(f"radial relaxation: N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
+        f"{comm.size} rank(s)")
+    if sim.dt_stable is not None:
+        say(f"dt = {sim.dt:.3g} (estimated stable dt {sim.dt_stable:.3g}), {steps_needed} steps")
+    else:
+        say(f"dt = {sim.dt:.3g} (given), {steps_needed} steps")
+    say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
+    history = []
+    for t in times:
+        sim.advance_to(t)
+        l2, linf = errors(sim, problem, reference, sim.t)
+        history.append((sim.t, l2, linf))
+        say(f"{sim.t:8.4f} {l2:11.3e} {linf:11.3e}")
+    per_step = sim.wall / max(sim.step_count, 1)
+    say(f"end t = {sim.t:.4g}: L2 = {history[-1][1]:.3e}, Linf = {history[-1][2]:.3e}; "
+        f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
+    if args.save:
+        hist = np.asarray(history)
+        state = network_state(net, t=sim.t, center=np.asarray(CENTER), steps=sim.step_count, wall_s=sim.wall,
+                              dt=sim.dt, N=args.N, model=args.model, kernel=args.kernel, ranks=comm.size,
+                              times=hist[:, 0], L2=hist[:, 1], Linf=hist[:, 2], reference=args.reference)
+        if state is not None:
+            save_npz_atomic(args.save, **state)
+            say(f"saved {args.save}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
+# -

@@ -1,0 +1,108 @@
+"""Command-line front ends: one-line errors, exit codes, and the ``fem-poroib`` command.
+
+Exit status: 0 success, 2 bad input (:class:`ParameterError`, bad option), 3 a run that went
+unstable (:class:`InstabilityError`).  Only rank 0 prints.
+"""
+
+import argparse
+import logging
+import os
+import sys
+
+from mpi4py import MPI
+
+from .errors import InstabilityError, ParameterError
+
+__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging"]
+
+
+def _say(message):
+    if MPI.COMM_WORLD.rank == 0:
+        print(message, file=sys.stderr, flush=True)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error (``prog: error: ...``) and exit status 2."""
+
+    def error(self, message):
+        _say(f"{self.prog}: error: {message}")
+        sys.exit(2)
+
+
+def quiet_logging():
+    """Keep the JIT compilers' INFO lines out of the demos' output."""
+    for name in ("", "ffcx", "UFL", "dolfinx"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def run_main(main, argv=None, prog=None):
+    """Call ``main(argv)``, turning bad input into exit 2 and instability into exit 3, without traceback."""
+    prog = prog or os.path.basename(sys.argv[0])
+    try:
+        code = main(argv)
+    except ParameterError as exc:
+        _say(f"{prog}: error: {exc}")
+        sys.exit(2)
+    except InstabilityError as exc:
+        _say(f"{prog}: error: {exc}")
+        sys.exit(3)
+    sys.exit(code or 0)
+
+
+def _info(args):
+    import dolfinx
+    import numba
+    import numpy
+
+    from . import compat
+
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"fem_poroib on dolfinx {dolfinx.__version__}, numpy {numpy.__version__}, numba {numba.__version__}")
+        print(f"MPI ranks: {MPI.COMM_WORLD.size}; form cache: {compat.jit_cache_dir()}")
+    return 0
+
+
+def _reference(args):
+    from .reference import RadialExact, RadialProblem
+
+    problem = RadialProblem(R=args.R, mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
+    exact = RadialExact(problem)
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"slowest relaxation timescale 1/rate_1 = {exact.slowest_timescale:.6f}")
+        print("first rates:", " ".join(f"{r:.6g}" for r in exact.rates[:5]))
+    return 0
+
+
+def _mesh(args):
+    from . import meshes
+    from .structures import Network
+
+    msh = meshes.disk(MPI.COMM_WORLD, R=args.R, h=args.h)
+    net = Network(msh)
+    qual = net.quality()
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"disk R={args.R} h={args.h}: {net.n_global} nodes; edge mean {qual['edge_mean']:.4g}, "
+              f"cv {qual['edge_cv']:.3f}, min angle {qual['min_angle_deg']:.1f} deg")
+    return 0
+
+
+def main(argv=None):
+    quiet_logging()
+    parser = ArgumentParser(prog="fem-poroib", description="poroelastic immersed boundary method")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("info", help="versions and caches")
+    ref = sub.add_parser("reference", help="the 1-D radial relaxation reference (paper Sec. 3)")
+    ref.add_argument("--R", type=float, default=0.3)
+    ref.add_argument("--mu-E", dest="mu_E", type=float, default=0.05)
+    ref.add_argument("--lambda-E", dest="lambda_E", type=float, default=0.05)
+    ref.add_argument("--xi", type=float, default=1.0)
+    ref.add_argument("--dim", type=int, choices=(2, 3), default=2)
+    mesh = sub.add_parser("mesh", help="mesh the paper's disk and report its quality")
+    mesh.add_argument("--R", type=float, default=0.3)
+    mesh.add_argument("--h", type=float, default=1 / 64)
+    args = parser.parse_args(argv)
+    return {"info": _info, "reference": _reference, "mesh": _mesh}[args.command](args)
+
+
+def entry_point():
+    run_main(main, prog="fem-poroib")

@@ -1,0 +1,122 @@
+"""Every difference between the dolfinx versions fem_poroib runs on, and nowhere else.
+
+Debian 12 ships dolfinx 0.5.2 (ufl 2022.2), Debian 13 ships dolfinx 0.9 (ufl 2024.2).
+Each helper checks for a feature first (``hasattr``, ``inspect.signature``) and only
+falls back on a version number where no feature tells the two apart.  The rest of
+the package calls these helpers and contains no version branches.
+"""
+
+import inspect
+import os
+
+import numpy as np
+import ufl
+import dolfinx
+from dolfinx import fem
+from dolfinx.io import gmshio
+
+__all__ = [
+    "DOLFINX_VERSION",
+    "vector_function_space",
+    "form",
+    "jit_cache_dir",
+    "assemble_vector_into",
+    "scatter_reverse_add",
+    "as_2d_array",
+    "geometry_dofmap",
+    "cell_dofs",
+    "model_to_mesh",
+    "create_mesh",
+]
+
+DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
+
+
+def vector_function_space(msh, degree=1):
+    """The vector Lagrange space of the mesh's geometric dimension."""
+    gdim = msh.geometry.dim
+    if hasattr(fem, "functionspace"):  # dolfinx >= 0.7
+        return fem.functionspace(msh, ("Lagrange", degree, (gdim,)))
+    return fem.VectorFunctionSpace(msh, ("Lagrange", degree))
+
+
+def jit_cache_dir():
+    """Where compiled forms are cached: ``$FEM_POROIB_CACHE/dolfinx`` or ``~/.cache/fem_poroib/dolfinx``."""
+    base = os.environ.get("FEM_POROIB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fem_poroib")
+    return os.path.join(base, "dolfinx")
+
+
+_FORM_PARAMS = inspect.signature(fem.form).parameters
+_JIT_KEY = "jit_options" if "jit_options" in _FORM_PARAMS else "jit_params"
+_FFCX_KEY = "form_compiler_options" if "form_compiler_options" in _FORM_PARAMS else "form_compiler_params"
+
+
+def form(expr, cache_dir=None, cflags=None):
+    """Compile a UFL form with the JIT cache pointed at a writable place."""
+    jit = {"cache_dir": cache_dir or jit_cache_dir()}
+    if cflags is not None:
+        jit["cffi_extra_compile_args"] = list(cflags)
+    return fem.form(expr, **{_JIT_KEY: jit})
+
+
+def assemble_vector_into(array, compiled_form):
+    """Assemble a linear form into an existing local numpy array (owned + ghost entries).
+
+    Both versions register ``fem.assemble_vector`` for a numpy array first argument; the
+    array is added to, so zero it first.
+    """
+    return fem.assemble_vector(array, compiled_form)
+
+
+def scatter_reverse_add(vector):
+    """Add ghost contributions of a ``dolfinx.la.Vector`` to their owners."""
+    mode = getattr(dolfinx.la, "InsertMode", None) or dolfinx.la.ScatterMode
+    vector.scatter_reverse(mode.add)
+
+
+def as_2d_array(adjacency, num_rows):
+    """An adjacency list with rows of equal length (0.5: ``AdjacencyList``, 0.9: ndarray) as an ndarray."""
+    if hasattr(adjacency, "links"):
+        return np.asarray(adjacency.array).reshape(num_rows, -1)
+    return np.asarray(adjacency).reshape(num_rows, -1)
+
+
+def _num_cells(msh):
+    tdim = msh.topology.dim
+    imap = msh.topology.index_map(tdim)
+    return imap.size_local + imap.num_ghosts
+
+
+def geometry_dofmap(msh):
+    """Cell-to-geometry-node connectivity, an (ncells, nodes_per_cell) int array."""
+    return as_2d_array(msh.geometry.dofmap, _num_cells(msh))
+
+
+def cell_dofs(V):
+    """Cell-to-dof (block) connectivity of a function space, an (ncells, dofs_per_cell) int array."""
+    return as_2d_array(V.dofmap.list, _num_cells(V.mesh))
+
+
+def model_to_mesh(model, comm, rank, gdim):
+    """Distribute a gmsh model built on ``rank``; returns the dolfinx mesh only."""
+    result = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    return result.mesh if hasattr(result, "mesh") else result[0]
+
+
+def _ufl_domain(gdim):
+    cell = {2: "triangle", 3: "tetrahedron"}[gdim]
+    try:
+        import basix.ufl
+
+        if hasattr(basix.ufl, "element"):
+            return ufl.Mesh(basix.ufl.element("Lagrange", cell, 1, shape=(gdim,)))
+    except ImportError:  # pragma: no cover - basix always ships with dolfinx
+        pass
+    return ufl.Mesh(ufl.VectorElement("Lagrange", getattr(ufl, cell), 1))
+
+
+def create_mesh(comm, cells, x, gdim):
+    """Create a distributed P1 simplex mesh from arrays given on rank 0 (other ranks pass empty arrays)."""
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    x = np.ascontiguousarray(x[:, :gdim], dtype=np.float64)
+    return dolfinx.mesh.create_mesh(comm, cells, x, _ufl_domain(gdim))

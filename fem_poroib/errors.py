@@ -1,0 +1,35 @@
+"""Errors that fem_poroib raises for bad input and failed runs.
+
+A :class:`ParameterError` names the parameter, the allowed range and the value
+that was given, in one line; the command-line front ends turn it into exit
+status 2 with no traceback.  An :class:`InstabilityError` is raised by a run
+that went unstable; they turn it into exit status 3.
+"""
+
+__all__ = ["ParameterError", "InstabilityError", "check"]
+
+
+class ParameterError(ValueError):
+    """A parameter outside its allowed range: ``ParameterError("dt", "must be > 0", -1)``."""
+
+    def __init__(self, name, allowed, value=None):
+        self.name = name
+        self.allowed = allowed
+        self.value = value
+        msg = f"{name}: {allowed}"
+        if value is not None:
+            msg += f" (got {value!r})"
+        super().__init__(msg)
+
+    def __reduce__(self):  # picklable, so rank 0 can broadcast it to the others
+        return (type(self), (self.name, self.allowed, self.value))
+
+
+class InstabilityError(RuntimeError):
+    """A run that produced NaN/Inf or an inverted element; the message says where and why."""
+
+
+def check(condition, name, allowed, value=None):
+    """Raise :class:`ParameterError` unless ``condition`` holds."""
+    if not condition:
+        raise ParameterError(name, allowed, value)

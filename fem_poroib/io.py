@@ -1,0 +1,44 @@
+"""Output: atomic ``.npz`` files of gathered network state.
+
+Every file is written to a temporary name in the destination folder and renamed into
+place, so a run killed mid-write leaves either the old file or the new one, never half of
+one.  Only rank 0 writes; the arrays come already gathered (see ``Network.gather``).
+"""
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["save_npz_atomic", "network_state"]
+
+
+def save_npz_atomic(path, **arrays):
+    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def network_state(network, **extra):
+    """Gathered reference coordinates, displacement and nodal areas (rank 0: a dict; elsewhere None)."""
+    s = network.gather(network.s)
+    q = network.gather(network.q_owned)
+    dA = network.gather(network.dA)
+    if s is None:
+        return None
+    state = {"s": s, "q": q, "dA": dA}
+    state.update(extra)
+    return state

@@ -1,0 +1,150 @@
+"""Network meshes: gmsh builders for the paper's geometries and a reader for any mesh file meshio reads.
+
+The geometries live as gmsh ``.geo`` sources in the repository's ``meshes/`` folder, with
+their parameters declared by ``DefineConstant`` (so the same file works from the gmsh GUI,
+``gmsh -setnumber h 0.01 meshes/disk.geo -2``, and from here).  gmsh runs on rank 0 and the
+mesh is distributed by dolfinx; every rank makes the collective calls.
+
+Every mesh is checked before use: no degenerate triangle and one orientation for all
+(a triangle whose orientation differs from the rest is inverted: the mesh folds over).
+"""
+
+import contextlib
+import io
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from . import compat
+from .errors import ParameterError, check
+
+__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "load", "check_mesh"]
+
+MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
+
+
+def geo_path(name):
+    """Path of a ``.geo`` source shipped in ``meshes/`` (``"disk"`` → ``meshes/disk.geo``)."""
+    return MESH_DIR / f"{name}.geo"
+
+
+def from_geo(comm, path, parameters, gdim=2):
+    """Mesh a ``.geo`` file with gmsh on rank 0, its ``DefineConstant`` parameters set from ``parameters``."""
+    import gmsh
+
+    path = Path(path)
+    if comm.rank == 0 and not path.is_file():
+        raise ParameterError("mesh", "gmsh source file not found", str(path))
+    _start_gmsh(gmsh)
+    if comm.rank == 0:
+        gmsh.clear()
+        for key, value in parameters.items():
+            gmsh.onelab.setNumber(f"Parameters/{key}", [float(value)])
+        gmsh.open(str(path))
+        gmsh.model.mesh.generate(gdim)
+    msh = compat.model_to_mesh(gmsh.model, comm, 0, gdim)
+    if comm.rank == 0:
+        gmsh.clear()
+        gmsh.onelab.clear()
+    check_mesh(msh)
+    return msh
+
+
+def _start_gmsh(gmsh):
+    # gmsh < 4.9 has no isInitialized(); finalize() is left to interpreter exit.
+    started = gmsh.isInitialized() if hasattr(gmsh, "isInitialized") else getattr(gmsh, "_fem_poroib_started", False)
+    if not started:
+        gmsh.initialize(["gmsh"], readConfigFiles=False)
+        gmsh._fem_poroib_started = True
+    gmsh.option.setNumber("General.Terminal", 0)
+
+
+def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
+    """The paper's disk network (Sec. 3): radius ``R`` centred at ``center``, target edge length ``h``."""
+    check(R > 0, "R", "disk radius must be > 0", R)
+    check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
+
+
+_CELL_TYPE = {2: "triangle", 3: "tetra"}
+
+
+def load(comm, path, gdim=2):
+    """Read a network mesh from any file meshio reads (``.msh``, ``.xdmf``, ``.vtu``, ...), or mesh a ``.geo``.
+
+    Only the ``triangle`` (2-D) or ``tetra`` (3-D) cells are used.  Read on rank 0 and distributed.
+    """
+    path = Path(path)
+    if path.suffix == ".geo":
+        return from_geo(comm, path, {}, gdim)
+    cells = np.zeros((0, gdim + 1), dtype=np.int64)
+    x = np.zeros((0, gdim))
+    error = None
+    if comm.rank == 0:
+        try:
+            cells, x = _read_meshio(path, gdim)
+        except ParameterError as exc:
+            error = exc
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise error
+    msh = compat.create_mesh(comm, cells, x, gdim)
+    check_mesh(msh)
+    return msh
+
+
+def _read_meshio(path, gdim):
+    import meshio
+
+    if not path.is_file():
+        raise ParameterError("mesh", "file not found", str(path))
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(captured):
+            m = meshio.read(str(path))
+    except (Exception, SystemExit) as exc:  # meshio 5.0 prints its reason and calls sys.exit(1)
+        reason = " ".join(captured.getvalue().split()) or f"{type(exc).__name__}: {exc}"
+        raise ParameterError("mesh", f"unreadable by meshio ({reason})", str(path)) from None
+    blocks = [c.data for c in m.cells if c.type == _CELL_TYPE[gdim]]
+    if not blocks:
+        raise ParameterError("mesh", f"file has no {_CELL_TYPE[gdim]} cells", str(path))
+    cells = np.concatenate(blocks).astype(np.int64)
+    x = np.asarray(m.points, dtype=np.float64)
+    if x.shape[1] > gdim:
+        if np.any(np.abs(x[:, gdim:]) > 0):
+            raise ParameterError("mesh", f"points are not {gdim}-dimensional (nonzero z)", str(path))
+        x = x[:, :gdim]
+    used = np.unique(cells)
+    if used.size < len(x):  # drop points no cell uses (gmsh files often keep geometry points)
+        renumber = -np.ones(len(x), dtype=np.int64)
+        renumber[used] = np.arange(used.size)
+        cells, x = renumber[cells], x[used]
+    return cells, x
+
+
+def signed_volumes(x, cells):
+    """Signed area (2-D) or volume (3-D) times d! of each simplex: det of its edge vectors."""
+    edges = x[cells[:, 1:]] - x[cells[:, :1]]
+    return np.linalg.det(edges)
+
+
+def check_mesh(msh):
+    """Refuse degenerate or inverted simplices with a one-line ParameterError (collective)."""
+    gdim = msh.geometry.dim
+    x = msh.geometry.x[:, :gdim]
+    tdim = msh.topology.dim
+    nlocal = msh.topology.index_map(tdim).size_local
+    vol = signed_volumes(x, compat.geometry_dofmap(msh)[:nlocal])
+    scale = np.max(np.abs(vol)) if vol.size else 0.0
+    comm = msh.comm
+    scale = comm.allreduce(scale, op=MPI.MAX)
+    counts = np.array([np.sum(vol > 1e-12 * scale), np.sum(vol < -1e-12 * scale), vol.size])
+    counts = comm.allreduce(counts, op=MPI.SUM)
+    positive, negative, total = (int(c) for c in counts)
+    degenerate = total - positive - negative
+    if degenerate:
+        raise ParameterError("mesh", f"{degenerate} of {total} cells are degenerate (zero area/volume)")
+    if positive and negative:
+        raise ParameterError("mesh", f"{min(positive, negative)} of {total} cells are inverted "
+                             "(orientation opposite to the rest: the mesh folds over)")

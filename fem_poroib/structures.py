@@ -1,0 +1,155 @@
+"""Lagrangian structures: the poroelastic network as a P1 finite-element structure.
+
+The network occupies the reference domain Γ with material coordinate ``s``; its current
+position is ``X(s, t) = s + q(s, t)`` with ``q`` the displacement, a vector P1 function on
+the (gmsh) mesh of Γ.  The nodal area weight of eq. (27)/(33),
+
+    dA_k = (1/3) Σ_{T ∋ k} |T|,
+
+is the lumped P1 mass ∫_Γ φ_k ds.  Each rank owns a set of nodes (the dolfinx index map's
+owned block) and holds the positions of the ghost nodes of its cells; the fluid coupling
+works on owned nodes only, so every node is spread and updated exactly once.
+"""
+
+import numba
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from . import compat
+
+__all__ = ["Network"]
+
+
+class Network:
+    """A P1 network on a dolfinx mesh: reference coordinates, displacement, nodal areas."""
+
+    def __init__(self, msh):
+        self.mesh = msh
+        self.comm = msh.comm
+        self.dim = msh.geometry.dim
+        self.V = compat.vector_function_space(msh)
+        self.q = fem.Function(self.V, name="displacement")
+        imap = self.V.dofmap.index_map
+        self.n_owned = imap.size_local
+        self.n_local = imap.size_local + imap.num_ghosts
+        self.n_global = imap.size_global
+        d = self.dim
+        self.s_local = np.ascontiguousarray(self.V.tabulate_dof_coordinates()[: self.n_local, :d])
+        self.s = self.s_local[: self.n_owned]
+        # Displacement of the owned nodes, as an (n_owned, d) view into the dolfinx array.
+        self.q_owned = self.q.x.array[: self.n_owned * d].reshape(-1, d)
+        self.q_local = self.q.x.array[: self.n_local * d].reshape(-1, d)
+        tdim = msh.topology.dim
+        nc = msh.topology.index_map(tdim).size_local
+        self.cells = np.ascontiguousarray(compat.cell_dofs(self.V)[:nc], dtype=np.int32)
+        self.dA = self._nodal_areas()
+        self.reference_volume = self.comm.allreduce(float(self.dA.sum()), op=MPI.SUM)
+        self._ref_det = _cell_dets(self.s_local, self.cells)
+        self.global_ids = self._input_ids()
+
+    # --- geometry -------------------------------------------------------------------
+    def _nodal_areas(self):
+        v = ufl.TestFunction(self.V)
+        ones = ufl.as_vector([1.0] * self.dim)
+        work = fem.Function(self.V)
+        compat.assemble_vector_into(work.x.array, compat.form(ufl.inner(v, ones) * ufl.dx))
+        compat.scatter_reverse_add(work.x)
+        return np.ascontiguousarray(work.x.array[: self.n_owned * self.dim : self.dim])
+
+    def _input_ids(self):
+        """Index of each owned node in the input mesh: a numbering that does not depend on the partition."""
+        geo = compat.geometry_dofmap(self.mesh)[: len(self.cells)]
+        node_of_dof = np.empty(self.n_local, dtype=np.int64)
+        node_of_dof[self.cells.ravel()] = geo.ravel()
+        return np.asarray(self.mesh.geometry.input_global_indices, dtype=np.int64)[node_of_dof[: self.n_owned]]
+
+    @property
+    def X(self):
+        """Current positions of the owned nodes, (n_owned, d) (a new array)."""
+        return self.s + self.q_owned
+
+    def positions_into(self, out):
+        """Current owned positions written into ``out`` without allocating."""
+        np.add(self.s, self.q_owned, out=out)
+        return out
+
+    def set_displacement(self, q_of_s):
+        """Set q(s) from a function of the reference coordinates (M, d) → (M, d), on owned and ghost nodes."""
+        self.q_local[:] = q_of_s(self.s_local)
+
+    def update_ghosts(self):
+        self.q.x.scatter_forward()
+
+    def min_jacobian(self):
+        """Smallest J = det A over the local cells (collective: the global minimum); NaN if any is NaN."""
+        j = _min_det_ratio(self.s_local, self.q_local, self.cells, self._ref_det)
+        return self.comm.allreduce(j, op=MPI.MIN) if self.comm.size > 1 else j
+
+    # --- gathering ----------------------------------------------------------------------
+    def gather(self, owned_array, root=0):
+        """Gather an owned-node array to ``root`` in input-mesh order (every node once); None elsewhere."""
+        parts = self.comm.gather((self.global_ids, np.asarray(owned_array)), root=root)
+        if self.comm.rank != root:
+            return None
+        ids = np.concatenate([p[0] for p in parts])
+        vals = np.concatenate([p[1] for p in parts])
+        return vals[np.argsort(ids, kind="stable")]
+
+    def quality(self):
+        """Edge-length mean, coefficient of variation and minimum angle (degrees) over all cells (collective)."""
+        x = self.s_local
+        c = self.cells
+        nv = c.shape[1]
+        pairs = [(i, j) for i in range(nv) for j in range(i + 1, nv)]
+        lengths = np.concatenate([np.linalg.norm(x[c[:, i]] - x[c[:, j]], axis=1) for i, j in pairs])
+        n = self.comm.allreduce(lengths.size)
+        mean = self.comm.allreduce(lengths.sum()) / n
+        var = self.comm.allreduce(((lengths - mean) ** 2).sum()) / n
+        angle = 180.0
+        if self.dim == 2:
+            for k in range(3):
+                a = x[c[:, (k + 1) % 3]] - x[c[:, k]]
+                b = x[c[:, (k + 2) % 3]] - x[c[:, k]]
+                cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+                angle = min(angle, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).min()))
+        angle = self.comm.allreduce(angle, op=MPI.MIN)
+        return {"edge_mean": mean, "edge_cv": np.sqrt(var) / mean, "min_angle_deg": angle}
+
+
+def _cell_dets(x, cells):
+    edges = x[cells[:, 1:]] - x[cells[:, :1]]
+    return np.linalg.det(edges)
+
+
+@numba.njit(cache=True)
+def _min_det_ratio(s, q, cells, ref_det):
+    """min over cells of det(A) = det(current edges) / det(reference edges), P1 simplices, 2-D or 3-D."""
+    jmin = np.inf
+    d = s.shape[1]
+    for c in range(cells.shape[0]):
+        i0 = cells[c, 0]
+        if d == 2:
+            i1 = cells[c, 1]
+            i2 = cells[c, 2]
+            ax = s[i1, 0] + q[i1, 0] - s[i0, 0] - q[i0, 0]
+            ay = s[i1, 1] + q[i1, 1] - s[i0, 1] - q[i0, 1]
+            bx = s[i2, 0] + q[i2, 0] - s[i0, 0] - q[i0, 0]
+            by = s[i2, 1] + q[i2, 1] - s[i0, 1] - q[i0, 1]
+            det = ax * by - ay * bx
+        else:
+            e = np.empty((3, 3))
+            for k in range(3):
+                ik = cells[c, k + 1]
+                for m in range(3):
+                    e[k, m] = s[ik, m] + q[ik, m] - s[i0, m] - q[i0, m]
+            det = (e[0, 0] * (e[1, 1] * e[2, 2] - e[1, 2] * e[2, 1])
+                   - e[0, 1] * (e[1, 0] * e[2, 2] - e[1, 2] * e[2, 0])
+                   + e[0, 2] * (e[1, 0] * e[2, 1] - e[1, 1] * e[2, 0]))
+        j = det / ref_det[c]
+        if not (j == j):
+            return np.nan
+        if j < jmin:
+            jmin = j
+    return jmin

@@ -1,0 +1,72 @@
+"""Mesh input: gmsh sources, meshio files, and refusal of bad meshes."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fem_poroib import meshes
+from fem_poroib.errors import ParameterError
+
+
+def _write(tmp_path, points, cells, name="m.vtu"):
+    import meshio
+
+    path = tmp_path / name
+    meshio.write(str(path), meshio.Mesh(points, [("triangle", np.asarray(cells))]))
+    return path
+
+
+SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 0]], dtype=float)
+
+
+def test_meshio_file_roundtrip(tmp_path):
+    path = _write(tmp_path, SQUARE, [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+    msh = meshes.load(MPI.COMM_SELF, path)
+    assert msh.topology.index_map(2).size_global == 4
+
+
+def test_inverted_triangle_refused(tmp_path):
+    path = _write(tmp_path, SQUARE, [[0, 1, 4], [2, 1, 4], [2, 3, 4], [3, 0, 4]])
+    with pytest.raises(ParameterError, match="mesh: 1 of 4 cells are inverted"):
+        meshes.load(MPI.COMM_SELF, path)
+
+
+def test_degenerate_triangle_refused(tmp_path):
+    pts = np.vstack([SQUARE, [[2, 0, 0]]])
+    path = _write(tmp_path, pts, [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [0, 1, 5]])
+    with pytest.raises(ParameterError, match="degenerate"):
+        meshes.load(MPI.COMM_SELF, path)
+
+
+def test_missing_and_unreadable(tmp_path):
+    with pytest.raises(ParameterError, match="mesh: file not found"):
+        meshes.load(MPI.COMM_SELF, tmp_path / "nope.msh")
+    bad = tmp_path / "bad.msh"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ParameterError, match="unreadable"):
+        meshes.load(MPI.COMM_SELF, bad)
+
+
+def test_gmsh_file_via_meshio_matches_builder(tmp_path):
+    """A .msh written by gmsh from meshes/disk.geo reads back with the same node count."""
+    import gmsh
+
+    msh = meshes.disk(MPI.COMM_SELF, h=0.08)
+    n_builder = msh.geometry.index_map().size_global
+    gmsh.onelab.setNumber("Parameters/h", [0.08])
+    gmsh.open(str(meshes.geo_path("disk")))
+    gmsh.model.mesh.generate(2)
+    path = tmp_path / "disk.msh"
+    gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+    gmsh.write(str(path))
+    gmsh.clear()
+    gmsh.onelab.clear()
+    msh2 = meshes.load(MPI.COMM_SELF, path)
+    assert msh2.geometry.index_map().size_global == n_builder
+
+
+def test_bad_disk_parameters():
+    with pytest.raises(ParameterError, match="^h:"):
+        meshes.disk(MPI.COMM_SELF, R=0.3, h=0.5)
+    with pytest.raises(ParameterError, match="^R:"):
+        meshes.disk(MPI.COMM_SELF, R=-0.3)
