@@ -36,7 +36,8 @@ from fem_poroib.forces import MATERIALS, HyperelasticForce, get_material
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import network_state, save_npz_atomic
 from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
-from fem_poroib.reference import RadialExact, RadialFD, RadialProblem
+from fem_poroib.reference import (RadialExact, RadialFD, RadialProblem, normalized_errors,
+                                  radial_displacement_field)
 from fem_poroib.structures import Network
 from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
@@ -87,16 +88,9 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
 # +
 def errors(sim, problem, reference, t):
     net = sim.system.network
-    s = net.s - np.asarray(CENTER)
-    r = np.linalg.norm(s, axis=1)
-    qr = reference(r, t)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q_ref = np.where(r[:, None] > 0, s * (qr / np.where(r > 0, r, 1.0))[:, None], 0.0)
-    e2 = np.sum((net.q_owned - q_ref) ** 2, axis=1)
-    comm = net.comm
-    l2 = np.sqrt(comm.allreduce(float(np.sum(e2 * net.dA)), op=MPI.SUM) / net.reference_volume)
-    linf = np.sqrt(comm.allreduce(float(e2.max()) if e2.size else 0.0, op=MPI.MAX))
-    return l2 / problem.q_max, linf / problem.q_max
+    q_ref = radial_displacement_field(reference, net.s, CENTER, t)
+    e = normalized_errors(net.q_owned, q_ref, net.dA, problem.q_max, comm=net.comm)
+    return e["L2"], e["Linf"]
 
 
 # -

@@ -1,27 +1,28 @@
-"""Output: atomic ``.npz`` files of gathered network state.
+"""Output: atomic ``.npz``/JSON files of gathered network state and results.
 
 Every file is written to a temporary name in the destination folder and renamed into
 place, so a run killed mid-write leaves either the old file or the new one, never half of
 one.  Only rank 0 writes; the arrays come already gathered (see ``Network.gather``).
 """
 
+import json
 import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["save_npz_atomic", "network_state"]
+__all__ = ["save_npz_atomic", "save_json_atomic", "network_state"]
 
 
-def save_npz_atomic(path, **arrays):
-    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
+def _atomic_write(path, write):
+    """Call ``write(binary_file)`` on a temporary file beside ``path``, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -30,6 +31,16 @@ def save_npz_atomic(path, **arrays):
             os.unlink(tmp)
         raise
     return path
+
+
+def save_npz_atomic(path, **arrays):
+    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
+    return _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def save_json_atomic(path, data):
+    """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
+    return _atomic_write(path, lambda fh: fh.write((json.dumps(data, indent=2) + "\n").encode()))
 
 
 def network_state(network, **extra):

@@ -435,7 +435,7 @@ def radial_displacement_field(problem_or_ref, s, center, t):
     return x * scale[:, None]
 
 
-def normalized_errors(q_num, q_ref, dA, q_max):
+def normalized_errors(q_num, q_ref, dA, q_max, comm=None):
     """L2 and L∞ norms of the displacement error, normalised by ``q_max``.
 
     With e_k = q_num_k − q_ref_k (vectors, (M, d), or scalars, (M,)) and
@@ -446,10 +446,12 @@ def normalized_errors(q_num, q_ref, dA, q_max):
     * ``L2``   = sqrt( Σ_k |e_k|² dA_k / Σ_k dA_k ) / q_max,
 
     i.e. the area-weighted RMS of the error vector — the definition used here
-    for the norms of the paper's Figs. 4-5.  Returns ``dict(L2=..., Linf=...)``.
+    for the norms of the paper's Figs. 4-5.  With ``comm`` the arrays are each
+    rank's owned nodes and the sums and maximum run over all ranks (collective).
+    Returns ``dict(L2=..., Linf=...)``.
     """
     e = np.asarray(q_num, dtype=float) - np.asarray(q_ref, dtype=float)
-    check(e.ndim in (1, 2) and e.shape[0] > 0, "q_num",
+    check(e.ndim in (1, 2) and (e.shape[0] > 0 or comm is not None), "q_num",
           "must be an (M,) or (M, d) array matching q_ref", e.shape)
     check(_is_real(q_max) and q_max > 0, "q_max", "must be a finite number > 0", q_max)
     e2 = e**2 if e.ndim == 1 else np.einsum("ij,ij->i", e, e)
@@ -457,6 +459,12 @@ def normalized_errors(q_num, q_ref, dA, q_max):
         w = np.ones_like(e2)
     else:
         w = np.broadcast_to(np.asarray(dA, dtype=float), e2.shape)
-    check(np.all(w >= 0) and w.sum() > 0, "dA", "weights must be >= 0 with a positive sum")
-    return {"L2": float(np.sqrt(np.sum(e2 * w) / np.sum(w)) / q_max),
-            "Linf": float(np.sqrt(e2.max()) / q_max)}
+    sums = np.array([np.sum(e2 * w), np.sum(w)])
+    emax = float(e2.max()) if e2.size else 0.0
+    if comm is not None and comm.size > 1:
+        from mpi4py import MPI
+
+        sums = comm.allreduce(sums, op=MPI.SUM)
+        emax = comm.allreduce(emax, op=MPI.MAX)
+    check(np.all(w >= 0) and sums[1] > 0, "dA", "weights must be >= 0 with a positive sum")
+    return {"L2": float(np.sqrt(sums[0] / sums[1]) / q_max), "Linf": float(np.sqrt(emax) / q_max)}

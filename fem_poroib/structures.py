@@ -36,18 +36,23 @@ class Network:
         self.n_local = imap.size_local + imap.num_ghosts
         self.n_global = imap.size_global
         d = self.dim
-        self.s_local = np.ascontiguousarray(self.V.tabulate_dof_coordinates()[: self.n_local, :d])
+        tdim = msh.topology.dim
+        nc = msh.topology.index_map(tdim).size_local
+        all_cells = compat.cell_dofs(self.V)
+        # For P1 the dofs are the geometry nodes: map each local dof to its node through the cells,
+        # so that s is an exact copy of the mesh coordinates whatever the partition.
+        node_of_dof = np.empty(self.n_local, dtype=np.int64)
+        node_of_dof[all_cells.ravel()] = compat.geometry_dofmap(msh).ravel()
+        self.s_local = np.ascontiguousarray(msh.geometry.x[node_of_dof, :d])
         self.s = self.s_local[: self.n_owned]
         # Displacement of the owned nodes, as an (n_owned, d) view into the dolfinx array.
         self.q_owned = self.q.x.array[: self.n_owned * d].reshape(-1, d)
         self.q_local = self.q.x.array[: self.n_local * d].reshape(-1, d)
-        tdim = msh.topology.dim
-        nc = msh.topology.index_map(tdim).size_local
-        self.cells = np.ascontiguousarray(compat.cell_dofs(self.V)[:nc], dtype=np.int32)
+        self.cells = np.ascontiguousarray(all_cells[:nc], dtype=np.int32)
         self.dA = self._nodal_areas()
         self.reference_volume = self.comm.allreduce(float(self.dA.sum()), op=MPI.SUM)
         self._ref_det = _cell_dets(self.s_local, self.cells)
-        self.global_ids = self._input_ids()
+        self.global_ids = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)[node_of_dof[: self.n_owned]]
 
     # --- geometry -------------------------------------------------------------------
     def _nodal_areas(self):
@@ -57,13 +62,6 @@ class Network:
         compat.assemble_vector_into(work.x.array, compat.form(ufl.inner(v, ones) * ufl.dx))
         compat.scatter_reverse_add(work.x)
         return np.ascontiguousarray(work.x.array[: self.n_owned * self.dim : self.dim])
-
-    def _input_ids(self):
-        """Index of each owned node in the input mesh: a numbering that does not depend on the partition."""
-        geo = compat.geometry_dofmap(self.mesh)[: len(self.cells)]
-        node_of_dof = np.empty(self.n_local, dtype=np.int64)
-        node_of_dof[self.cells.ravel()] = geo.ravel()
-        return np.asarray(self.mesh.geometry.input_global_indices, dtype=np.int64)[node_of_dof[: self.n_owned]]
 
     @property
     def X(self):

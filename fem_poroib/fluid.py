@@ -1,0 +1,273 @@
+"""Periodic Eulerian grid and the Fourier-spectral Stokes solver.
+
+After the rearrangement of Sec. 2.4 of Strychalski, Copos, Lewis & Guy,
+J. Comput. Phys. 282 (2015), the fluid velocity solves the forced Stokes
+equations with the spread elastic force density (eqs. 37-38, 14),
+
+    mu Lap u - grad p + f = 0,      f = S F_elastic^net,                  (38)
+    div u = 0,                                                            (14)
+
+on the periodic box [0, L)^d, d = 2 or 3, discretised on N^d nodes
+x_i = i h, h = L / N (node-centred; the same nodes the transfer operators use).
+
+With the Fourier coefficients hat(.) of the discrete Fourier transform and the
+wave vectors k = 2 pi m / L, m_d in {-N/2, ..., N/2 - 1}, the solution is
+
+    hat u(k) = (I - k k^T / |k|^2) hat f(k) / (mu |k|^2),
+    hat p(k) = -i k . hat f(k) / |k|^2.
+
+Two modes are set to zero:
+
+* k = 0: the mean of u and p is zero.  A non-zero mean force cannot be
+  balanced in a periodic box (there is no steady Stokes flow for it); the mean
+  of f is simply dropped.  The net elastic force of the poroelastic network is
+  zero anyway, so for the spread network force this loses nothing but rounding.
+* the Nyquist modes (m_d = -N/2 along any axis) of u and p: their partner +N/2
+  is not represented, so keeping them would make the discrete operator
+  non-symmetric (and complex for the gradient part).  With them zeroed the
+  discrete solution operator f -> u is real, symmetric and positive
+  semi-definite on the grid.
+
+The multipliers (the d(d+1)/2 distinct entries of the projected inverse
+Laplacian and the d entries of the pressure multiplier, all real) are computed
+once in :class:`StokesFFT`; one solve costs one batched forward real FFT of
+the d force components, one compiled multiply, one batched inverse real FFT
+(and one more inverse FFT only if the pressure is requested).
+"""
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import scipy.fft as sfft
+
+from .errors import check, ParameterError
+
+__all__ = ["PeriodicGrid", "StokesFFT"]
+
+
+def _is_int(x):
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+@dataclass(frozen=True)
+class PeriodicGrid:
+    """N^dim periodic nodes x_i = i h, h = L / N, i = 0 .. N-1 along each axis.
+
+    Grid arrays are indexed ``f[c, i, j]`` (2-D) / ``f[c, i, j, k]`` (3-D):
+    component first, then the index along x, y, (z).
+    """
+
+    N: int
+    dim: int = 2
+    L: float = 1.0
+
+    def __post_init__(self):
+        check(_is_int(self.N) and self.N >= 8 and self.N % 2 == 0,
+              "N", "must be an even integer >= 8", self.N)
+        check(_is_int(self.dim) and self.dim in (2, 3), "dim", "must be 2 or 3", self.dim)
+        ok = isinstance(self.L, (int, float, np.integer, np.floating)) and not isinstance(self.L, bool)
+        check(ok and np.isfinite(self.L) and self.L > 0, "L", "box length must be a finite number > 0", self.L)
+        object.__setattr__(self, "N", int(self.N))
+        object.__setattr__(self, "dim", int(self.dim))
+        object.__setattr__(self, "L", float(self.L))
+
+    @property
+    def h(self):
+        """Grid spacing L / N."""
+        return self.L / self.N
+
+    @property
+    def shape(self):
+        """(N,) * dim: the shape of one scalar grid field."""
+        return (self.N,) * self.dim
+
+    @property
+    def vector_shape(self):
+        """(dim, N, ..., N): the shape of a vector grid field."""
+        return (self.dim,) + self.shape
+
+    @property
+    def cell_volume(self):
+        """h^dim."""
+        return self.h ** self.dim
+
+    def coordinates(self, mesh=False):
+        """Node coordinates: a list of dim 1-D arrays i h, or with ``mesh=True`` their ij meshgrid."""
+        axes = [np.arange(self.N, dtype=np.float64) * self.h for _ in range(self.dim)]
+        if mesh:
+            return np.meshgrid(*axes, indexing="ij")
+        return axes
+
+    def wavenumbers(self):
+        """The 1-D wavenumbers 2 pi m / L, m = fftfreq order (full axis) and rfftfreq (last axis)."""
+        full = 2.0 * np.pi * np.fft.fftfreq(self.N, d=1.0 / self.N) / self.L
+        half = 2.0 * np.pi * np.arange(self.N // 2 + 1, dtype=np.float64) / self.L
+        return full, half
+
+
+# --- compiled spectral multiply -------------------------------------------------------------------
+# The rfftn output (d, N, .., N/2+1) complex is viewed as fr (d, n, 2) float64 (n modes, re/im):
+# a flat loop over real numbers vectorises (about 3x faster than a loop over complex entries).
+# P (d(d+1)/2, n) holds the upper triangle of (I - k k^T/|k|^2)/(mu |k|^2), Q (d, n) k/|k|^2;
+# hat p = -i sum_b Q_b hat f_b.
+
+
+@numba.njit(cache=True)
+def _mult2(fr, P):
+    n = fr.shape[1]
+    for i in range(n):
+        a = P[0, i]
+        b = P[1, i]
+        c = P[2, i]
+        x0 = fr[0, i, 0]
+        y0 = fr[0, i, 1]
+        x1 = fr[1, i, 0]
+        y1 = fr[1, i, 1]
+        fr[0, i, 0] = a * x0 + b * x1
+        fr[0, i, 1] = a * y0 + b * y1
+        fr[1, i, 0] = b * x0 + c * x1
+        fr[1, i, 1] = b * y0 + c * y1
+
+
+@numba.njit(cache=True)
+def _mult2p(fr, P, Q, pr):
+    n = fr.shape[1]
+    for i in range(n):
+        x0 = fr[0, i, 0]
+        y0 = fr[0, i, 1]
+        x1 = fr[1, i, 0]
+        y1 = fr[1, i, 1]
+        q0 = Q[0, i]
+        q1 = Q[1, i]
+        pr[i, 0] = q0 * y0 + q1 * y1
+        pr[i, 1] = -(q0 * x0 + q1 * x1)
+        a = P[0, i]
+        b = P[1, i]
+        c = P[2, i]
+        fr[0, i, 0] = a * x0 + b * x1
+        fr[0, i, 1] = a * y0 + b * y1
+        fr[1, i, 0] = b * x0 + c * x1
+        fr[1, i, 1] = b * y0 + c * y1
+
+
+@numba.njit(cache=True)
+def _mult3(fr, P):
+    # P rows: [P00, P01, P02, P11, P12, P22]
+    n = fr.shape[1]
+    for i in range(n):
+        p00 = P[0, i]
+        p01 = P[1, i]
+        p02 = P[2, i]
+        p11 = P[3, i]
+        p12 = P[4, i]
+        p22 = P[5, i]
+        for r in range(2):
+            f0 = fr[0, i, r]
+            f1 = fr[1, i, r]
+            f2 = fr[2, i, r]
+            fr[0, i, r] = p00 * f0 + p01 * f1 + p02 * f2
+            fr[1, i, r] = p01 * f0 + p11 * f1 + p12 * f2
+            fr[2, i, r] = p02 * f0 + p12 * f1 + p22 * f2
+
+
+@numba.njit(cache=True)
+def _mult3p(fr, P, Q, pr):
+    n = fr.shape[1]
+    for i in range(n):
+        q0 = Q[0, i]
+        q1 = Q[1, i]
+        q2 = Q[2, i]
+        pr[i, 0] = q0 * fr[0, i, 1] + q1 * fr[1, i, 1] + q2 * fr[2, i, 1]
+        pr[i, 1] = -(q0 * fr[0, i, 0] + q1 * fr[1, i, 0] + q2 * fr[2, i, 0])
+        p00 = P[0, i]
+        p01 = P[1, i]
+        p02 = P[2, i]
+        p11 = P[3, i]
+        p12 = P[4, i]
+        p22 = P[5, i]
+        for r in range(2):
+            f0 = fr[0, i, r]
+            f1 = fr[1, i, r]
+            f2 = fr[2, i, r]
+            fr[0, i, r] = p00 * f0 + p01 * f1 + p02 * f2
+            fr[1, i, r] = p01 * f0 + p11 * f1 + p12 * f2
+            fr[2, i, r] = p02 * f0 + p12 * f1 + p22 * f2
+
+
+class StokesFFT:
+    """Fourier-spectral solver of mu Lap u - grad p + f = 0, div u = 0 on a :class:`PeriodicGrid`.
+
+    ``workers`` is passed to ``scipy.fft`` (None: scipy's default, one thread).
+    """
+
+    def __init__(self, grid, mu, workers=None):
+        if not isinstance(grid, PeriodicGrid):
+            raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
+        ok = isinstance(mu, (int, float, np.integer, np.floating)) and not isinstance(mu, bool)
+        check(ok and np.isfinite(mu) and mu > 0, "mu", "fluid viscosity must be > 0", mu)
+        check(workers is None or (_is_int(workers) and workers != 0), "workers",
+              "must be None or a non-zero integer", workers)
+        self.grid = grid
+        self.mu = float(mu)
+        self.workers = workers
+        d, N = grid.dim, grid.N
+        self._axes = tuple(range(1, d + 1))
+        self._s = grid.shape
+        full, half = grid.wavenumbers()
+        # m = -N/2 sits at index N/2 of a full axis and at index N/2 (the last) of the half axis
+        ks = [full] * (d - 1) + [half]
+        K = np.meshgrid(*ks, indexing="ij")
+        k2 = sum(k * k for k in K)
+        keep = np.ones(k2.shape, dtype=bool)
+        for a in range(d):
+            sl = [slice(None)] * d
+            sl[a] = N // 2
+            keep[tuple(sl)] = False
+        keep.flat[0] = False                      # k = 0
+        inv_k2 = np.zeros_like(k2)
+        inv_k2[keep] = 1.0 / k2[keep]
+        pairs = [(a, b) for a in range(d) for b in range(a, d)]
+        P = np.empty((len(pairs),) + k2.shape)
+        for n, (a, b) in enumerate(pairs):
+            P[n] = ((1.0 if a == b else 0.0) - K[a] * K[b] * inv_k2) * inv_k2 / self.mu
+            P[n][~keep] = 0.0
+        Q = np.empty((d,) + k2.shape)
+        for a in range(d):
+            Q[a] = K[a] * inv_k2
+        self._hshape = k2.shape                   # (N, .., N/2 + 1)
+        self._P = np.ascontiguousarray(P.reshape(len(pairs), -1))
+        self._Q = np.ascontiguousarray(Q.reshape(d, -1))
+        self._mult = _mult2 if d == 2 else _mult3
+        self._multp = _mult2p if d == 2 else _mult3p
+
+    def solve(self, f, pressure=False, out=None):
+        """Velocity u (d, N, .., N) for the force density f (d, N, .., N); with ``pressure=True`` (u, p).
+
+        ``out`` (optional, float64 of the shape of f) receives u.  The mean and
+        the Nyquist modes of u and p are zero (see the module docstring).
+        """
+        g = self.grid
+        f = np.asarray(f, dtype=np.float64)
+        if f.shape != g.vector_shape:
+            raise ParameterError("f", f"must have shape {g.vector_shape}", f.shape)
+        if out is not None and (not isinstance(out, np.ndarray) or out.shape != g.vector_shape
+                                or out.dtype != np.float64):
+            raise ParameterError("out", f"must be a float64 array of shape {g.vector_shape}",
+                                 getattr(out, "shape", out))
+        d = g.dim
+        fh = np.ascontiguousarray(sfft.rfftn(f, axes=self._axes, workers=self.workers))
+        fr = fh.reshape(d, -1).view(np.float64).reshape(d, -1, 2)
+        if pressure:
+            ph = np.empty(self._hshape, dtype=np.complex128)
+            self._multp(fr, self._P, self._Q, ph.reshape(-1).view(np.float64).reshape(-1, 2))
+        else:
+            self._mult(fr, self._P)
+        u = sfft.irfftn(fh, s=self._s, axes=self._axes, overwrite_x=True, workers=self.workers)
+        if out is not None:
+            out[...] = u
+            u = out
+        if not pressure:
+            return u
+        p = sfft.irfftn(ph, s=self._s, overwrite_x=True, workers=self.workers)
+        return u, p

@@ -1,0 +1,85 @@
+"""The radial relaxation demo (paper Sec. 3): accuracy, MPI parity, command-line behaviour."""
+
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DEMO = ROOT / "demos" / "radial_relaxation.py"
+
+
+def load_demo():
+    spec = importlib.util.spec_from_file_location("radial_relaxation", DEMO)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def run(args, nproc=1, timeout=600):
+    cmd = [sys.executable, str(DEMO), *args]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
+
+
+def test_coarse_run_meets_error_bound():
+    """N = 32 to t = 0.1 against the exact series: errors measured 4.3e-4 (L2), 1.1e-3 (L∞)."""
+    demo = load_demo()
+    from fem_poroib.reference import RadialExact
+
+    sim, problem = demo.setup(N=32)
+    sim.advance_to(0.1)
+    l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)
+    assert l2 < 6e-4 and linf < 1.5e-3
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+def test_serial_and_parallel_runs_agree(tmp_path):
+    out1, out2 = tmp_path / "n1.npz", tmp_path / "n2.npz"
+    args = ["--N", "32", "--t-end", "0.02"]
+    r1 = run([*args, "--save", str(out1)])
+    r2 = run([*args, "--save", str(out2)], nproc=2)
+    assert r1.returncode == 0, r1.stderr
+    assert r2.returncode == 0, r2.stderr
+    a, b = np.load(out1), np.load(out2)
+    for key in ("s", "q", "dA", "t", "center", "steps", "wall_s"):
+        assert key in a.files
+    assert int(b["ranks"]) == 2 and a["q"].shape == b["q"].shape
+    assert np.array_equal(a["s"], b["s"])  # every node once, in the same order
+    assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()
+    # only rank 0 prints: the table appears once
+    assert r2.stdout.count("L2/qmax") == 1
+
+
+@pytest.mark.parametrize(
+    "args, name",
+    [
+        (["--N", "7"], "N"),
+        (["--N", "8"], "N"),
+        (["--dt", "-1"], "dt"),
+        (["--t-end", "0"], "t-end"),
+        (["--kernel", "gauss"], "--kernel"),
+        (["--model", "rubber"], "--model"),
+        (["--save", "out.txt"], "save"),
+    ],
+)
+def test_bad_input(args, name):
+    r = run(args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr
+
+
+def test_unstable_run_exit_code(tmp_path):
+    save = tmp_path / "r.npz"
+    r = run(["--N", "32", "--dt", "0.05", "--t-end", "1", "--save", str(save)])
+    assert r.returncode == 3, r.stderr
+    assert "unstable at step" in r.stderr and "Traceback" not in r.stderr
+    assert (tmp_path / "r.last_good.npz").exists() and not save.exists()
