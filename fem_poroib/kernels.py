@@ -42,7 +42,7 @@ units.  Three kernels are provided:
 
 ``width`` is the number of grid points in the support along each axis (4, 3,
 4); ``kid`` is the small integer that selects the kernel inside numba-compiled
-code (:func:`phi_scalar`), so one cached compiled function serves every kernel.
+code, so one cached compiled function serves every kernel.
 
 The compiled transfer code (:mod:`fem_poroib.transfer`) evaluates all
 ``width`` weights of a point at once with one square root (its
@@ -51,9 +51,6 @@ The compiled transfer code (:mod:`fem_poroib.transfer`) evaluates all
 
 from dataclasses import dataclass
 
-import math
-
-import numba
 import numpy as np
 
 from .errors import ParameterError
@@ -66,7 +63,6 @@ __all__ = [
     "KID_PESKIN3",
     "KID_COSINE",
     "get_kernel",
-    "phi_scalar",
 ]
 
 KID_PESKIN4 = 0
@@ -114,7 +110,7 @@ class DeltaKernel:
     """A 1-D regularized delta kernel phi(r), r in grid units.
 
     ``width`` is the support in grid points along one axis, ``kid`` the integer
-    identifier passed to :func:`phi_scalar` inside compiled code.
+    identifier that selects the kernel inside compiled code.
     """
 
     name: str
@@ -150,26 +146,3 @@ def get_kernel(name=DEFAULT_KERNEL):
     if not isinstance(name, str) or name not in KERNELS:
         raise ParameterError("kernel", "must be one of " + ", ".join(KERNELS), name)
     return KERNELS[name]
-
-
-@numba.njit(cache=True, fastmath=False)
-def phi_scalar(kid, r):
-    """phi(r) of the kernel with identifier ``kid`` (0 peskin4, 1 peskin3, 2 cosine); r in grid units."""
-    a = abs(r)
-    if kid == 0:
-        if a <= 1.0:
-            return (3.0 - 2.0 * a + math.sqrt(1.0 + 4.0 * a - 4.0 * a * a)) * 0.125
-        elif a <= 2.0:
-            return (5.0 - 2.0 * a - math.sqrt(max(-7.0 + 12.0 * a - 4.0 * a * a, 0.0))) * 0.125
-        return 0.0
-    elif kid == 1:
-        if a <= 0.5:
-            return (1.0 + math.sqrt(max(1.0 - 3.0 * a * a, 0.0))) / 3.0
-        elif a <= 1.5:
-            return (5.0 - 3.0 * a - math.sqrt(max(-2.0 + 6.0 * a - 3.0 * a * a, 0.0))) / 6.0
-        return 0.0
-    else:
-        if a <= 2.0:
-            return (1.0 + math.cos(0.5 * math.pi * a)) * 0.25
-        return 0.0
-

@@ -54,7 +54,7 @@ def stencil_weights(kid, s, w):
     """Stencil of a point at s (grid units): fill w[0:width] with phi(s - (base + j)), return base.
 
     base = floor(s) - 1 for the 4-point kernels, round(s) - 1 (= floor(s - 1/2)) for peskin3; the
-    weights equal ``fem_poroib.kernels.phi_scalar`` at the distances s - base - j to rounding, and use one square
+    weights equal ``DeltaKernel.phi`` (fem_poroib.kernels) at the distances s - base - j to rounding, and use one square
     root (peskin4, peskin3) or one sine/cosine pair (cosine) per point and axis.
     """
     if kid == 1:

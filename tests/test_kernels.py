@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from fem_poroib.errors import ParameterError
-from fem_poroib.kernels import (DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel,
-                                phi_scalar)
+from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel
 
 NAMES = ["peskin4", "peskin3", "cosine"]
 R = np.random.default_rng(12345).uniform(-3.0, 3.0, 2000)
@@ -91,16 +90,7 @@ def test_continuity(name):
     assert np.max(np.abs(np.diff(k.phi(r)))) < 2.0 * (r[1] - r[0])
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_numba_scalar_matches_numpy(name):
-    k = KERNELS[name]
-    r = np.concatenate([R, [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5, 2.0, -2.0]])
-    ref = k.phi(r)
-    got = np.array([phi_scalar(k.kid, x) for x in r])
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
-
-
-def test_phi_scalar_input():
+def test_phi_scalar_and_array_input():
     assert isinstance(KERNELS["peskin4"].phi(0.3), float)
     assert KERNELS["peskin4"].phi(np.array([0.3])).shape == (1,)
 
