@@ -5,6 +5,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-numba \
                 python3-matplotlib python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
+# FFTW plans make the Stokes solve ~2.5x faster than scipy.fft at N = 64; Debian 13 does not
+# ship python3-pyfftw, and fem_poroib then uses scipy.fft.
+OPTIONAL_APT_PACKAGES := python3-pyfftw
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export FEM_POROIB_CACHE ?= $(CURDIR)/.cache
@@ -16,11 +19,15 @@ MPIRUN := mpirun -n $(NP)
 setup: $(VENV)/.installed
 
 $(VENV)/.apt:
-	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	@SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	missing=$$(for p in $(APT_PACKAGES) $(OPTIONAL_APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then \
+	  $$SUDO apt-get update -qq; \
+	  for p in $(OPTIONAL_APT_PACKAGES); do \
+	    apt-cache policy $$p 2>/dev/null | grep -q 'Candidate: [0-9]' || missing=$$(echo $$missing | tr ' ' '\n' | grep -vx $$p); \
+	  done; \
 	  echo "installing Debian packages:" $$missing; \
-	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
 	fi
 	/usr/bin/python3 -m venv --system-site-packages $(VENV)
 	touch $@

@@ -54,17 +54,20 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 
 # +
-def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, comm=MPI.COMM_WORLD,
-          failure_path=None):
+def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
+          comm=MPI.COMM_WORLD, failure_path=None):
     problem = problem or RadialProblem()
     check(isinstance(N, int) and N >= 16, "N", "grid size must be an even integer >= 16", N)
-    msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
+    if mesh is None:
+        msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
+    else:  # a mesh of the same disk from elsewhere (any file meshio reads, or a .geo)
+        msh = meshes.load(comm, mesh)
     network = Network(msh)
     center = np.asarray(CENTER)
     network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
     material = get_material(model, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
     force = HyperelasticForce(network, material)
-    fluid = FluidCoupling.build(N, mu=MU_FLUID, L=1.0, kernel=kernel, comm=comm)
+    fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
 
     def write_state(path, extra):
@@ -109,6 +112,12 @@ def main(argv=None):
     parser.add_argument("--dt", type=float, default=None, help="time step (default: half the estimated stable step)")
     parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
                         help="Bessel series (default) or the paper's refined 1-D finite differences")
+    parser.add_argument("--mu", type=float, default=MU_FLUID, help="fluid viscosity (> 0)")
+    parser.add_argument("--xi", type=float, default=1.0, help="network drag coefficient (> 0)")
+    parser.add_argument("--mu-E", dest="mu_E", type=float, default=0.05, help="elastic shear modulus (> 0)")
+    parser.add_argument("--lambda-E", dest="lambda_E", type=float, default=0.05, help="second Lame constant (>= 0)")
+    parser.add_argument("--mesh", default=None,
+                        help="network mesh of the same disk (any file meshio reads, or a .geo); default: gmsh, edge 1/N")
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
     args = parser.parse_args(argv)
     check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
@@ -119,8 +128,9 @@ def main(argv=None):
 
     failure_path = args.save[:-4] + ".last_good.npz" if args.save else "radial_relaxation.last_good.npz"
     t_setup = time.perf_counter()
-    sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, comm=comm,
-                         failure_path=failure_path)
+    problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi)
+    sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
+                         mesh=args.mesh, comm=comm, failure_path=failure_path)
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network

@@ -97,6 +97,13 @@ class Simulation:
         check(dt > 0 and math.isfinite(dt), "dt", "time step must be finite and > 0", dt)
         self.dt = float(dt)
         self._q_prev = system.network.q_local.copy()
+        self.warm_up()
+
+    def warm_up(self):
+        """Compile and touch every kernel of a step once, outside the timed loop; the state is unchanged."""
+        self.system.evaluate()
+        self.system.network.min_jacobian()
+        self.system.reset_timers()
 
     @property
     def t(self):

@@ -19,7 +19,7 @@ from mpi4py import MPI
 from . import compat
 from .errors import ParameterError, check
 
-__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "load", "check_mesh"]
+__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "ball", "load", "check_mesh", "signed_volumes"]
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
 
@@ -65,6 +65,14 @@ def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
     check(R > 0, "R", "disk radius must be > 0", R)
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
     return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
+
+
+def ball(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5, 0.5), h=1 / 16):
+    """A ball network of radius ``R`` (the 3-D radial test), target edge length ``h``."""
+    check(R > 0, "R", "ball radius must be > 0", R)
+    check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    params = {"R": R, "xc": center[0], "yc": center[1], "zc": center[2], "h": h}
+    return from_geo(comm, geo_path("ball"), params, gdim=3)
 
 
 _CELL_TYPE = {2: "triangle", 3: "tetra"}

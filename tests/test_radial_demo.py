@@ -68,6 +68,12 @@ def test_serial_and_parallel_runs_agree(tmp_path):
         (["--kernel", "gauss"], "--kernel"),
         (["--model", "rubber"], "--model"),
         (["--save", "out.txt"], "save"),
+        (["--mu", "0"], "mu"),
+        (["--xi", "-1"], "xi"),
+        (["--mu-E", "0"], "mu_E"),
+        (["--lambda-E", "-0.1"], "lambda_E"),
+        (["--mesh", "no/such/file.msh"], "mesh"),
+        (["--mesh", "README.md"], "mesh"),
     ],
 )
 def test_bad_input(args, name):
