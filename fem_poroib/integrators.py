@@ -60,17 +60,18 @@ def get_integrator(name):
 
 
 def nice_dt(dt_max):
-    """The largest value of the form {1, 2, 2.5, 5}·10^k not above ``dt_max``.
+    """The largest value of the form {1, 1.25, 2, 2.5, 4, 5, 8}·10^k not above ``dt_max``.
 
-    Report times that are round numbers are then whole numbers of steps, and the choice does
-    not move with rounding-level differences in the estimate (serial and parallel runs agree).
+    A thousand times its decade is a whole number of such steps (8·10^k · 125 = 10^(k+3)), so
+    report times that are round numbers are whole numbers of steps; and the choice does not move with rounding-level differences in the
+    estimate (serial and parallel runs agree).  At most a factor 1.6 below ``dt_max``.
     """
     check(dt_max > 0 and math.isfinite(dt_max), "dt", "estimated stable time step must be finite and > 0", dt_max)
     k = math.floor(math.log10(dt_max))
-    for m in (5.0, 2.5, 2.0, 1.0):
+    for m in (8.0, 5.0, 4.0, 2.5, 2.0, 1.25, 1.0):
         if m * 10.0**k <= dt_max * (1 + 1e-12):
             return m * 10.0**k
-    return 10.0 ** (k - 1) * 5.0
+    return 10.0 ** (k - 1) * 8.0
 
 
 class Simulation:

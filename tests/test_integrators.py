@@ -15,9 +15,15 @@ from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
 def test_nice_dt():
     assert nice_dt(3.9e-4) == 2.5e-4
+    assert nice_dt(4.27e-5) == 4e-5
     assert nice_dt(1e-4) == 1e-4
-    assert nice_dt(1.99e-5) == 1e-5
-    assert nice_dt(9.99) == 5.0
+    assert nice_dt(1.99e-5) == 1.25e-5
+    assert nice_dt(9.99) == 8.0
+    for x in np.geomspace(1e-7, 1e2, 200):
+        dt = nice_dt(x)
+        assert x / 1.6 - 1e-20 <= dt <= x
+        decade = 10.0 ** (np.floor(np.log10(dt)) + 3)  # 1000 x its decade is a whole number of steps
+        assert abs(decade / dt - round(decade / dt)) < 1e-9
     with pytest.raises(ParameterError, match="dt"):
         nice_dt(0.0)
 
