@@ -41,8 +41,7 @@ def load_demo():
 
 def measure(N, steps, repeats):
     """One grid size, in this process."""
-    import scipy.fft
-
+    sys.path.insert(0, str(ROOT / "benchmarks"))
     demo = load_demo()
     demo.quiet_logging()
     sim, _ = demo.setup(N=N, dt=1e-6)  # a small fixed dt: the state barely moves while we time
@@ -61,17 +60,19 @@ def measure(N, steps, repeats):
         blocks.append(row)
     med = {k: float(np.median([b[k] for b in blocks])) for k in blocks[0]}
 
-    # The bare FFT pair on the same grid, interleaved with Stokes solves in the same run.
+    # The bare FFT pair of the same backend on the same grid, interleaved with Stokes solves.
+    from transfer_stokes_cost import fft_pair
+
     fluid = system.fluid
-    f = np.random.default_rng(0).standard_normal((2, N, N))
-    axes = (1, 2)
+    f = fluid.transfer.spread(system.nodal_forces())
+    pair = fft_pair(fluid.stokes, f, None)
     for _ in range(20):
-        scipy.fft.irfftn(scipy.fft.rfftn(f, axes=axes), s=(N, N), axes=axes)
+        pair()
         fluid.stokes.solve(f)
     fft_t, stokes_t = [], []
     for _ in range(max(repeats * 20, 100)):
         t0 = time.perf_counter()
-        scipy.fft.irfftn(scipy.fft.rfftn(f, axes=axes), s=(N, N), axes=axes)
+        pair()
         t1 = time.perf_counter()
         fluid.stokes.solve(f)
         t2 = time.perf_counter()
@@ -89,6 +90,7 @@ def measure(N, steps, repeats):
         "stokes_ms": stokes_alone_ms,
         "fft_pair_ms": fft_ms,
         "stokes_over_fft": stokes_alone_ms / fft_ms,
+        "fft_backend": fluid.stokes.backend,
         "peak_rss_mb": peak_mb,
         "steps": steps,
         "repeats": repeats,
@@ -132,11 +134,13 @@ def main(argv=None):
     header = (f"{'N':>5} {'points':>7} {'step ms':>8} {'force':>7} {'spread':>7} {'stokes':>7} {'interp':>7} "
               f"{'update':>7} {'spr ns/pt':>9} {'int ns/pt':>9} {'stokes/fft':>10} {'peak MB':>8}")
     print(header)
+    backends = sorted({r["fft_backend"] for r in results})
     for r in results:
         m = r["ms_per_step"]
         print(f"{r['N']:5d} {r['points']:7d} {m['step']:8.3f} {m['force']:7.3f} {m['spread']:7.3f} "
               f"{m['stokes']:7.3f} {m['interpolate']:7.3f} {m['update']:7.3f} {r['spread_ns_per_point']:9.1f} "
               f"{r['interpolate_ns_per_point']:9.1f} {r['stokes_over_fft']:10.2f} {r['peak_rss_mb']:8.0f}")
+    print(f"FFT backend: {', '.join(backends)}; ms are medians of {args.repeats} blocks of {args.steps} steps")
     if args.json:
         from fem_poroib.io import save_json_atomic
 

@@ -11,7 +11,8 @@
 # finite-difference solver.  This demo illustrates:
 #
 # * building the network from a gmsh mesh of the disk (edge ≈ grid spacing h = 1/N);
-# * forces from a UFL strain energy (neo-Hookean by default, eq. 20; linear, eq. 21);
+# * forces from a UFL strain energy (neo-Hookean by default, eq. 20; linear, eq. 21), or
+#   from the lattice-spring network of Sec. 2.2 (`--model spring`, λ_E = μ_E only);
 # * the FFT Stokes solver and the Peskin kernels coupling network and fluid;
 # * the fractional-step integrator of Sec. 2.4 with a time step derived from the
 #   discretisation (power iteration on the linearised step);
@@ -32,7 +33,7 @@ from mpi4py import MPI
 from fem_poroib import meshes
 from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
 from fem_poroib.errors import check
-from fem_poroib.forces import MATERIALS, HyperelasticForce, get_material
+from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import network_state, save_npz_atomic
 from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
@@ -65,8 +66,7 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     network = Network(msh)
     center = np.asarray(CENTER)
     network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
-    material = get_material(model, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    force = HyperelasticForce(network, material)
+    force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
     fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
 
@@ -106,7 +106,8 @@ def main(argv=None):
     quiet_logging()
     parser = ArgumentParser(prog="radial_relaxation.py", description=__doc__)
     parser.add_argument("--N", type=int, default=64, help="grid points per direction (even, >= 16)")
-    parser.add_argument("--model", choices=sorted(MATERIALS), default="neo-hookean")
+    parser.add_argument("--model", choices=ELASTICITY_MODELS, default="neo-hookean",
+                        help="energy model (neo-hookean, eq. 20; linear, eq. 21) or lattice springs (Sec. 2.2)")
     parser.add_argument("--kernel", choices=sorted(KERNELS), default=DEFAULT_KERNEL)
     parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
     parser.add_argument("--dt", type=float, default=None, help="time step (default: half the estimated stable step)")

@@ -7,7 +7,6 @@ the package calls these helpers and contains no version branches.
 """
 
 import inspect
-import os
 
 import numpy as np
 import ufl
@@ -15,8 +14,11 @@ import dolfinx
 from dolfinx import fem
 from dolfinx.io import gmshio
 
+from .io import cache_dir
+
 __all__ = [
     "DOLFINX_VERSION",
+    "function_space",
     "vector_function_space",
     "form",
     "jit_cache_dir",
@@ -32,18 +34,23 @@ __all__ = [
 DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 
 
+def function_space(msh, family="Lagrange", degree=1, size=None):
+    """A scalar space, or a vector space with ``size`` components (any size, e.g. packed DG0 data)."""
+    if hasattr(fem, "functionspace"):  # dolfinx >= 0.7
+        return fem.functionspace(msh, (family, degree) if size is None else (family, degree, (size,)))
+    if size is None:
+        return fem.FunctionSpace(msh, (family, degree))
+    return fem.VectorFunctionSpace(msh, (family, degree), dim=size)
+
+
 def vector_function_space(msh, degree=1):
     """The vector Lagrange space of the mesh's geometric dimension."""
-    gdim = msh.geometry.dim
-    if hasattr(fem, "functionspace"):  # dolfinx >= 0.7
-        return fem.functionspace(msh, ("Lagrange", degree, (gdim,)))
-    return fem.VectorFunctionSpace(msh, ("Lagrange", degree))
+    return function_space(msh, "Lagrange", degree, msh.geometry.dim)
 
 
 def jit_cache_dir():
     """Where compiled forms are cached: ``$FEM_POROIB_CACHE/dolfinx`` or ``~/.cache/fem_poroib/dolfinx``."""
-    base = os.environ.get("FEM_POROIB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fem_poroib")
-    return os.path.join(base, "dolfinx")
+    return cache_dir("dolfinx")
 
 
 _FORM_PARAMS = inspect.signature(fem.form).parameters

@@ -33,8 +33,23 @@ Laplacian and the d entries of the pressure multiplier, all real) are computed
 once in :class:`StokesFFT`; one solve costs one batched forward real FFT of
 the d force components, one compiled multiply, one batched inverse real FFT
 (and one more inverse FFT only if the pressure is requested).
+
+Two FFT backends compute the same transforms (the results agree to rounding):
+
+* ``"fftw"`` (preferred, used by ``backend="auto"`` when ``import pyfftw``
+  works): ``pyfftw.FFTW`` plans made once per solver on SIMD-aligned buffers
+  (one thread unless ``workers`` says otherwise), planned with FFTW_MEASURE
+  (FFTW_ESTIMATE for grids of more than 2^20 nodes, where measuring would take
+  seconds; at most 2 s of planning per plan), executed with ``execute()`` and
+  no normalisation: the 1/N^d of the inverse transform is folded into the
+  multipliers.  The pressure gets its own inverse plan, made on the first
+  request;
+* ``"scipy"``: ``scipy.fft.rfftn`` / ``irfftn`` (the fallback: pyfftw is
+  optional, and Debian 13 does not ship it).
 """
 
+import os
+import pickle
 from dataclasses import dataclass
 
 import numba
@@ -43,7 +58,94 @@ import scipy.fft as sfft
 
 from .errors import check, ParameterError
 
-__all__ = ["PeriodicGrid", "StokesFFT"]
+__all__ = ["PeriodicGrid", "StokesFFT", "BACKENDS", "fftw_available"]
+
+BACKENDS = ("auto", "fftw", "scipy")
+
+# FFTW_MEASURE plans (a few 0.1 s) up to this many grid nodes, FFTW_ESTIMATE (milliseconds) above
+_MEASURE_MAX_NODES = 2 ** 20
+_PLAN_TIME_LIMIT = 2.0                            # seconds per plan: a safety net for slow machines
+_ALIGN = 64                                       # bytes; >= pyfftw.simd_alignment (16, 32 or 64)
+
+_pyfftw = None                                    # the module, False if it cannot be imported
+
+
+_wisdom_loaded = False
+
+
+def _wisdom_path():
+    from .io import cache_dir
+
+    return os.path.join(cache_dir("fftw"), "wisdom.pickle")
+
+
+def _with_wisdom(make_plans):
+    """Make FFTW plans with the machine's cached wisdom, and cache what planning learnt.
+
+    With the same wisdom FFTW makes the same plans, so runs (and ranks) on a machine repeat each
+    other to the last bit once the wisdom for a grid is cached; without it, FFTW_MEASURE may
+    choose differently from run to run and results differ at rounding level.
+    """
+    global _wisdom_loaded
+    fftw = _load_pyfftw()
+    path = _wisdom_path()
+    if not _wisdom_loaded:
+        _wisdom_loaded = True
+        try:
+            with open(path, "rb") as fh:
+                fftw.import_wisdom(pickle.load(fh))
+        except (OSError, pickle.UnpicklingError, EOFError, ValueError, TypeError):
+            pass  # no or unusable wisdom: plan afresh
+    before = fftw.export_wisdom()
+    plans = make_plans()
+    after = fftw.export_wisdom()
+    if after != before:
+        try:
+            from .io import save_bytes_atomic
+
+            save_bytes_atomic(path, pickle.dumps(after))
+        except OSError:
+            pass  # a read-only cache costs only planning time
+    return plans
+
+
+def _load_pyfftw():
+    global _pyfftw
+    if _pyfftw is None:
+        try:
+            import pyfftw
+            pyfftw.FFTW                           # noqa: B018 - a broken install fails here
+            _pyfftw = pyfftw
+        except Exception:                         # ImportError, or a pyfftw without its FFTW library
+            _pyfftw = False
+    return _pyfftw or None
+
+
+def fftw_available():
+    """True if the ``"fftw"`` backend of :class:`StokesFFT` can be used (pyfftw imports)."""
+    return _load_pyfftw() is not None
+
+
+def _aligned_empty(shape, dtype=np.float64, align=_ALIGN):
+    """An uninitialised C-contiguous array whose data start at a multiple of ``align`` bytes."""
+    dtype = np.dtype(dtype)
+    n = 1
+    for m in shape:
+        n *= int(m)
+    buf = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
+    off = -buf.__array_interface__["data"][0] % align
+    return buf[off:off + n * dtype.itemsize].view(dtype).reshape(shape)
+
+
+@numba.njit(cache=True)
+def _nrt_empty(shape):
+    # numba allocates arrays 32-byte aligned (its preferred alignment), 4x faster than _aligned_empty
+    return np.empty(shape, dtype=np.float64)
+
+
+def empty_grid(shape):
+    """An uninitialised float64 grid array, 32-byte aligned if possible (cheaply): a valid FFTW input/output."""
+    return _nrt_empty(tuple(shape))
 
 
 def _is_int(x):
@@ -198,19 +300,31 @@ def _mult3p(fr, P, Q, pr):
 class StokesFFT:
     """Fourier-spectral solver of mu Lap u - grad p + f = 0, div u = 0 on a :class:`PeriodicGrid`.
 
-    ``workers`` is passed to ``scipy.fft`` (None: scipy's default, one thread).
+    ``backend``: ``"auto"`` (``"fftw"`` if pyfftw can be imported, else ``"scipy"``), ``"fftw"``
+    or ``"scipy"``; the one in use is :attr:`backend` (and, for fftw, the planner flag
+    :attr:`planner`).  ``workers``: the number of FFT threads (None: one; negative: as in
+    scipy.fft, ``os.cpu_count() + 1 + workers``), passed to ``scipy.fft`` or to the FFTW plans.
     """
 
-    def __init__(self, grid, mu, workers=None):
+    def __init__(self, grid, mu, workers=None, backend="auto"):
         if not isinstance(grid, PeriodicGrid):
             raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
         ok = isinstance(mu, (int, float, np.integer, np.floating)) and not isinstance(mu, bool)
         check(ok and np.isfinite(mu) and mu > 0, "mu", "fluid viscosity must be > 0", mu)
         check(workers is None or (_is_int(workers) and workers != 0), "workers",
               "must be None or a non-zero integer", workers)
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise ParameterError("backend", "must be one of " + ", ".join(repr(b) for b in BACKENDS), backend)
+        if backend != "scipy":
+            fftw = _load_pyfftw()
+            if fftw is None and backend == "fftw":
+                raise ParameterError("backend", "pyfftw is not installed; use 'scipy'", backend)
+            backend = "scipy" if fftw is None else "fftw"
         self.grid = grid
         self.mu = float(mu)
         self.workers = workers
+        self.backend = backend
+        self.planner = None
         d, N = grid.dim, grid.N
         self._axes = tuple(range(1, d + 1))
         self._s = grid.shape
@@ -235,17 +349,121 @@ class StokesFFT:
         Q = np.empty((d,) + k2.shape)
         for a in range(d):
             Q[a] = K[a] * inv_k2
+        if backend == "fftw":
+            # FFTW's inverse transform is unnormalised (execute() applies no normalise_idft):
+            # the 1/N^d of irfftn is folded into the multipliers (exact for N a power of two)
+            P /= float(N) ** d
+            Q /= float(N) ** d
         self._hshape = k2.shape                   # (N, .., N/2 + 1)
         self._P = np.ascontiguousarray(P.reshape(len(pairs), -1))
         self._Q = np.ascontiguousarray(Q.reshape(d, -1))
         self._mult = _mult2 if d == 2 else _mult3
         self._multp = _mult2p if d == 2 else _mult3p
+        if backend == "fftw":
+            self._init_fftw()
+
+    # --- FFTW plans ---------------------------------------------------------------------------
+
+    def _threads(self):
+        w = self.workers
+        if w is None:
+            return 1
+        if w < 0:
+            return max(1, (os.cpu_count() or 1) + 1 + w)
+        return int(w)
+
+    def _init_fftw(self):
+        fftw = _load_pyfftw()
+        g = self.grid
+        d = g.dim
+        self.planner = "FFTW_MEASURE" if g.N ** d <= _MEASURE_MAX_NODES else "FFTW_ESTIMATE"
+        self._nthreads = self._threads()
+        # buffers: real input, half-spectrum, real output (all aligned, C-contiguous)
+        self._fin = _aligned_empty(g.vector_shape)
+        self._fh = _aligned_empty((d,) + self._hshape, np.complex128)
+        self._fout = _aligned_empty(g.vector_shape)
+        kw = {"threads": self._nthreads, "planning_timelimit": _PLAN_TIME_LIMIT}
+        self._fwd, self._inv = _with_wisdom(lambda: (
+            fftw.FFTW(self._fin, self._fh, axes=self._axes, direction="FFTW_FORWARD", flags=(self.planner,), **kw),
+            fftw.FFTW(self._fh, self._fout, axes=self._axes, direction="FFTW_BACKWARD",
+                      flags=(self.planner, "FFTW_DESTROY_INPUT"), **kw)))
+        self._fr = self._fh.reshape(d, -1).view(np.float64).reshape(d, -1, 2)
+        self._fwd_in = self._fin                  # the arrays the plans currently point at
+        self._inv_out = self._fout
+        self._align_in = self._fwd.input_alignment
+        self._align_out = self._inv.output_alignment
+        self._pinv = None                         # the pressure plan, made on the first request
+        self._is_aligned = fftw.is_byte_aligned
+
+    def _init_pressure_plan(self):
+        fftw = _load_pyfftw()
+        g = self.grid
+        self._ph = _aligned_empty(self._hshape, np.complex128)
+        self._pout = _aligned_empty(g.shape)
+        self._pinv = _with_wisdom(lambda: fftw.FFTW(
+            self._ph, self._pout, axes=tuple(range(g.dim)), direction="FFTW_BACKWARD",
+            flags=(self.planner, "FFTW_DESTROY_INPUT"), threads=self._nthreads, planning_timelimit=_PLAN_TIME_LIMIT))
+        self._pr = self._ph.reshape(-1).view(np.float64).reshape(-1, 2)
+        self._palign = self._pinv.output_alignment
+
+    def _usable(self, a, align):
+        """a can be handed to a plan as is: a C-contiguous float64 ndarray aligned to ``align`` bytes."""
+        return (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
+                and self._is_aligned(a, align))
+
+    def _solve_fftw(self, f, pressure, out):
+        # The plans are pointed (update_arrays, no copy) at the caller's f and at the array that
+        # receives u whenever these are aligned; otherwise the solver's own buffers are used and
+        # copied.  r2c transforms leave their input intact; the c2r ones only overwrite the
+        # solver's own half-spectrum buffers.  A plan keeps a reference to the last arrays it
+        # was pointed at (so ``is`` identifies them reliably); it never writes to an input.
+        g = self.grid
+        if self._usable(f, self._align_in):
+            src = f
+        else:
+            np.copyto(self._fin, f)
+            src = self._fin
+        if src is not self._fwd_in:
+            self._fwd.update_arrays(src, self._fh)
+            self._fwd_in = src
+        self._fwd.execute()
+        if pressure:
+            if self._pinv is None:
+                self._init_pressure_plan()
+            self._multp(self._fr, self._P, self._Q, self._pr)
+        else:
+            self._mult(self._fr, self._P)
+        if out is None:
+            u = _nrt_empty(g.vector_shape)
+            if not self._is_aligned(u, self._align_out):
+                u = _aligned_empty(g.vector_shape)
+        elif self._usable(out, self._align_out):
+            u = out
+        else:
+            u = self._fout
+        if u is not self._inv_out:
+            self._inv.update_arrays(self._fh, u)
+            self._inv_out = u
+        self._inv.execute()
+        if out is not None and u is not out:
+            out[...] = u
+            u = out
+        if not pressure:
+            return u
+        p = _nrt_empty(g.shape)
+        if not self._is_aligned(p, self._palign):
+            p = _aligned_empty(g.shape)
+        self._pinv.update_arrays(self._ph, p)
+        self._pinv.execute()
+        return u, p
+
+    # --- solve --------------------------------------------------------------------------------
 
     def solve(self, f, pressure=False, out=None):
         """Velocity u (d, N, .., N) for the force density f (d, N, .., N); with ``pressure=True`` (u, p).
 
         ``out`` (optional, float64 of the shape of f) receives u.  The mean and
-        the Nyquist modes of u and p are zero (see the module docstring).
+        the Nyquist modes of u and p are zero (see the module docstring).  f is not modified.
         """
         g = self.grid
         f = np.asarray(f, dtype=np.float64)
@@ -255,6 +473,8 @@ class StokesFFT:
                                 or out.dtype != np.float64):
             raise ParameterError("out", f"must be a float64 array of shape {g.vector_shape}",
                                  getattr(out, "shape", out))
+        if self.backend == "fftw":
+            return self._solve_fftw(f, pressure, out)
         d = g.dim
         fh = np.ascontiguousarray(sfft.rfftn(f, axes=self._axes, workers=self.workers))
         fr = fh.reshape(d, -1).view(np.float64).reshape(d, -1, 2)

@@ -33,10 +33,11 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
+from . import compat, meshes
 from .errors import ParameterError, check
 
-__all__ = ["Material", "neo_hookean", "linear_elastic", "MATERIALS", "get_material", "HyperelasticForce"]
+__all__ = ["Material", "neo_hookean", "linear_elastic", "MATERIALS", "get_material", "EnergyForce",
+           "HyperelasticForce", "SpringForce", "ELASTICITY_MODELS", "elastic_force"]
 
 
 @dataclass(frozen=True)
@@ -92,34 +93,24 @@ def get_material(name, **parameters):
     return MATERIALS[name](**parameters)
 
 
-class HyperelasticForce:
-    """Nodal forces ``F̃ = −∂E/∂X`` of a material on a :class:`~fem_poroib.structures.Network`.
+class EnergyForce:
+    """Nodal forces ``F̃ = −∂E/∂X`` of a UFL energy ``E[q]`` on a :class:`~fem_poroib.structures.Network`.
 
     ``compute()`` assembles into a preallocated array and returns the owned nodal forces as an
-    (n_owned, d) view.  The energy form is compiled only if ``energy()`` is called.
+    (n_owned, d) view.  The energy form itself is compiled only if ``energy()`` is called.
     """
 
-    def __init__(self, network, material, quadrature_degree=1):
-        check(quadrature_degree >= 0, "quadrature_degree", "must be >= 0", quadrature_degree)
+    def __init__(self, network, energy_ufl):
         self.network = network
-        self.material = material
-        msh = network.mesh
-        self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
-        p = SimpleNamespace(**self.constants)
+        self.energy_ufl = energy_ufl
         q = network.q
-        A = ufl.Identity(network.dim) + ufl.grad(q)
-        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
-        self.energy_ufl = material.W(A, p) * dx
-        self.force_form = compat.form(-ufl.derivative(self.energy_ufl, q, ufl.TestFunction(network.V)))
+        self.force_form = compat.form(-ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V)))
         self._energy_form = None
         self._work = fem.Function(network.V)
         self._array = self._work.x.array
         d = network.dim
         self._owned = self._array[: network.n_owned * d].reshape(-1, d)
         self._parallel = network.comm.size > 1
-
-    def set_parameter(self, name, value):
-        self.constants[name].value = value
 
     def compute(self):
         """Nodal forces on the owned nodes, (n_owned, d); valid until the next call."""
@@ -135,3 +126,93 @@ class HyperelasticForce:
             self._energy_form = compat.form(self.energy_ufl)
         local = fem.assemble_scalar(self._energy_form)
         return self.network.comm.allreduce(local, op=MPI.SUM)
+
+
+class HyperelasticForce(EnergyForce):
+    """The forces of a hyperelastic :class:`Material`: E = ∫_Γ W(A) ds (eq. 30)."""
+
+    def __init__(self, network, material, quadrature_degree=1):
+        check(quadrature_degree >= 0, "quadrature_degree", "must be >= 0", quadrature_degree)
+        self.material = material
+        msh = network.mesh
+        self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
+        A = ufl.Identity(network.dim) + ufl.grad(network.q)
+        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
+        super().__init__(network, material.W(A, SimpleNamespace(**self.constants)) * dx)
+
+    def set_parameter(self, name, value):
+        self.constants[name].value = value
+
+
+class SpringForce(EnergyForce):
+    """The lattice-spring network of Sec. 2.2 on the mesh edges, as an energy assembled by dolfinx.
+
+    Link energy (eq. 22) e_ij = (k_ij d_ij / 2) ((|X_i − X_j| − d_ij)/d_ij)², total E = Σ_links e_ij
+    (eq. 24), stiffness k_ij = 8λ_E/(3 d_ij) (dA_i + dA_j)/2 (eq. 28), d_ij the reference edge length,
+    dA the nodal areas of eq. (27).  Each link is split among the cells that contain it (one on the
+    boundary, two inside), so on cell T with edges m the energy density is the constant
+
+        W_T = Σ_m k_m (|A E_m| − d_m)² / (2 d_m n_m |T|),   E_m = reference edge vector,
+
+    (A E_m is the current edge vector), held in a DG0 coefficient, and ∫ W_T dx = Σ_links e_ij.  The
+    forces −∂E/∂X are then eq. (26) summed over links (eq. 25), assembled in parallel like any energy.
+    The model represents only λ_E = μ_E (Appendix A).
+    """
+
+    def __init__(self, network, lambda_E, mu_E=None):
+        mu_E = lambda_E if mu_E is None else mu_E
+        check(lambda_E > 0, "lambda_E", "spring model modulus must be > 0", lambda_E)
+        if abs(mu_E - lambda_E) > 1e-12 * abs(lambda_E):
+            raise ParameterError(
+                "mu_E", f"the spring model represents only mu_E = lambda_E = {lambda_E} (a lattice of "
+                "central springs has a fixed Poisson ratio, paper App. A); use an energy model "
+                "(neo-hookean or linear) for mu_E != lambda_E", mu_E)
+        check(network.dim == 2, "dim", "the spring model is implemented for 2-D triangle meshes", network.dim)
+        self.lambda_E = float(lambda_E)
+        msh = network.mesh
+        links = self.cell_links(network)
+        W = fem.Function(compat.function_space(msh, "DG", 0, 12))
+        dg_dofs = compat.cell_dofs(W.function_space)[:, 0]
+        data = W.x.array.reshape(-1, 12)
+        data[dg_dofs, :6] = links["E"].reshape(-1, 6)
+        data[dg_dofs, 6:9] = links["k"] / (2 * links["d"] * links["n"] * links["area"][:, None])
+        data[dg_dofs, 9:12] = links["d"]
+        A = ufl.Identity(2) + ufl.grad(network.q)
+        density = 0
+        for m in range(3):
+            AE = A * ufl.as_vector([W[2 * m], W[2 * m + 1]])
+            density += W[6 + m] * (ufl.sqrt(ufl.dot(AE, AE)) - W[9 + m]) ** 2
+        self.coefficients = W
+        super().__init__(network, density * ufl.dx(domain=msh, metadata={"quadrature_degree": 1}))
+
+    def cell_links(self, network):
+        """Per local cell and edge m (opposite vertex m): node pair, reference edge vector, d, k, n."""
+        cells = compat.cell_dofs(network.V)
+        s = network.s_local
+        ends = np.stack([cells[:, [1, 2]], cells[:, [2, 0]], cells[:, [0, 1]]], axis=1)  # (nc, 3, 2)
+        E = s[ends[:, :, 1]] - s[ends[:, :, 0]]
+        d = np.linalg.norm(E, axis=2)
+        dA = network.dA_local
+        k = 8 * self.lambda_E / (3 * d) * (dA[ends[:, :, 0]] + dA[ends[:, :, 1]]) / 2
+        # n = how many (owned) cells of the whole mesh share the edge: 1 on the boundary, 2 inside.
+        # Counted on input-mesh node numbers gathered from all ranks, so partition boundaries count right.
+        gid = network.global_ids_local[ends]
+        keys = np.minimum(gid[..., 0], gid[..., 1]) * network.n_global + np.maximum(gid[..., 0], gid[..., 1])
+        owned = keys[: len(network.cells)].ravel()
+        every, counts = np.unique(np.concatenate(network.comm.allgather(owned)), return_counts=True)
+        n = counts[np.searchsorted(every, keys)].astype(float)
+        area = np.abs(meshes.signed_volumes(s, cells)) / 2
+        return {"ends": ends, "E": E, "d": d, "k": k, "n": n, "area": area}
+
+
+ELASTICITY_MODELS = ("neo-hookean", "linear", "spring")
+
+
+def elastic_force(model, network, mu_E, lambda_E):
+    """The network's elastic force for a model name: an energy material (``neo-hookean``, ``linear``)
+    or the lattice-spring network (``spring``, which requires λ_E = μ_E)."""
+    if model == "spring":
+        return SpringForce(network, lambda_E, mu_E)
+    if model not in MATERIALS:
+        raise ParameterError("model", f"must be one of {', '.join(ELASTICITY_MODELS)}", model)
+    return HyperelasticForce(network, get_material(model, mu_E=mu_E, lambda_E=lambda_E))

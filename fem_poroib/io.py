@@ -12,7 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["save_npz_atomic", "save_json_atomic", "network_state"]
+__all__ = ["cache_dir", "save_npz_atomic", "save_json_atomic", "save_bytes_atomic", "network_state"]
+
+
+def cache_dir(*parts):
+    """fem_poroib's cache folder (compiled forms, FFTW wisdom): ``$FEM_POROIB_CACHE`` or ``~/.cache/fem_poroib``."""
+    base = os.environ.get("FEM_POROIB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fem_poroib")
+    return os.path.join(base, *parts)
 
 
 def _atomic_write(path, write):
@@ -20,6 +26,9 @@ def _atomic_write(path, write):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; outputs get the usual permissions
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
@@ -36,6 +45,11 @@ def _atomic_write(path, write):
 def save_npz_atomic(path, **arrays):
     """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
     return _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def save_bytes_atomic(path, data):
+    """Write bytes to ``path`` atomically; returns the path."""
+    return _atomic_write(path, lambda fh: fh.write(data))
 
 
 def save_json_atomic(path, data):

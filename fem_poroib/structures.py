@@ -49,10 +49,12 @@ class Network:
         self.q_owned = self.q.x.array[: self.n_owned * d].reshape(-1, d)
         self.q_local = self.q.x.array[: self.n_local * d].reshape(-1, d)
         self.cells = np.ascontiguousarray(all_cells[:nc], dtype=np.int32)
-        self.dA = self._nodal_areas()
+        self.dA_local = self._nodal_areas()  # owned and ghost nodes
+        self.dA = self.dA_local[: self.n_owned]
         self.reference_volume = self.comm.allreduce(float(self.dA.sum()), op=MPI.SUM)
         self._ref_det = _cell_dets(self.s_local, self.cells)
-        self.global_ids = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)[node_of_dof[: self.n_owned]]
+        self.global_ids_local = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)[node_of_dof]
+        self.global_ids = self.global_ids_local[: self.n_owned]
 
     # --- geometry -------------------------------------------------------------------
     def _nodal_areas(self):
@@ -61,7 +63,8 @@ class Network:
         work = fem.Function(self.V)
         compat.assemble_vector_into(work.x.array, compat.form(ufl.inner(v, ones) * ufl.dx))
         compat.scatter_reverse_add(work.x)
-        return np.ascontiguousarray(work.x.array[: self.n_owned * self.dim : self.dim])
+        work.x.scatter_forward()
+        return np.ascontiguousarray(work.x.array[: self.n_local * self.dim : self.dim])
 
     @property
     def X(self):

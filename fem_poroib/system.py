@@ -64,13 +64,12 @@ class PoroelasticSystem:
 
     def nodal_forces(self):
         """Total nodal force F̃ on the owned nodes (sum over the force terms)."""
-        F = self.force
         if len(self.forces) == 1:
-            np.copyto(F, self.forces[0].compute())
-        else:
-            F[:] = 0.0
-            for term in self.forces:
-                F += term.compute()
+            return self.forces[0].compute()  # the term's own buffer: no copy
+        F = self.force
+        F[:] = 0.0
+        for term in self.forces:
+            F += term.compute()
         return F
 
     def evaluate(self):

@@ -245,3 +245,99 @@ def test_stencil_weights(name):
         # every node outside the stencil has phi = 0
         assert k.phi(s - (base - 1)) == 0.0 and k.phi(s - (base + k.width)) < 1e-15
         assert abs(w.sum() - 1.0) < 1e-15
+
+
+def _dense_delta(g, kernel, X):
+    """delta_h(x_i - X_k) h^d for every node i and point k, from DeltaKernel.phi with periodic distances."""
+    xs = g.coordinates()
+    w = None
+    for a in range(g.dim):
+        r = (xs[a][None, :] - X[:, a][:, None]) / g.h       # (M, N) distances in grid units
+        r -= g.N * np.round(r / g.N)                        # nearest periodic image
+        phi = kernel.phi(r)
+        w = phi if w is None else (w[..., None] * phi.reshape((phi.shape[0],) + (1,) * (w.ndim - 1) + (g.N,)))
+    return w                                                # (M, N, .., N)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("dim,N,L", CASES)
+def test_matches_dense_reference(dim, N, L, name):
+    # spread and interpolate against a dense evaluation of eqs. (10)-(11) with DeltaKernel.phi, for points
+    # whose stencils cross the periodic seam along every axis (the wrapped code paths), points on nodes
+    # and in other periodic images
+    rng = np.random.default_rng(11)
+    g = PeriodicGrid(N, dim, L)
+    M = 60
+    X = rng.uniform(0.0, L, (M, dim))
+    X[:20] = rng.uniform(-1.5 * g.h, 1.5 * g.h, (20, dim))     # near the seam: stencils wrap
+    X[20:25] = np.round(X[20:25] / g.h) * g.h                   # on nodes
+    X[25:30] += rng.integers(-3, 4, (5, dim)) * L               # other periodic images
+    T = Transfer(g, name)
+    T.set_points(X)
+    K = _dense_delta(g, KERNELS[name], X)
+    F = rng.standard_normal((M, dim))
+    u = rng.standard_normal(g.vector_shape)
+    Kf = K.reshape(M, -1)
+    f_ref = (F.T @ Kf).reshape(g.vector_shape) / g.h ** dim
+    U_ref = Kf @ u.reshape(dim, -1).T
+    f = T.spread(F)
+    U = T.interpolate(u)
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-13 * np.abs(f_ref).max())
+    np.testing.assert_allclose(U, U_ref, rtol=0, atol=1e-13 * np.abs(U_ref).max())
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_weights_are_stencil_weights(dim, name):
+    # the compiled stencil of Transfer is that of stencil_weights at the wrapped position
+    g = PeriodicGrid(16, dim, 1.0)
+    k = KERNELS[name]
+    T = Transfer(g, name)
+    rng = np.random.default_rng(2)
+    for x in np.concatenate([rng.uniform(-2.0, 3.0, (20, dim)), [[0.0] * dim, [1.0 - 1e-17] * dim]]):
+        T.set_points(x[None, :])
+        f = T.spread(np.ones((1, dim)))[0] * g.h ** dim
+        ref = np.ones(())
+        for a in range(dim):
+            w = np.empty(k.width)
+            s = x[a] / g.h
+            base = stencil_weights(k.kid, s - g.N * np.floor(s / g.N), w)
+            line = np.zeros(g.N)
+            line[(base + np.arange(k.width)) % g.N] += w
+            ref = np.multiply.outer(ref, line)
+        np.testing.assert_allclose(f, ref, rtol=1e-14, atol=1e-16)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_call_order_and_copy(dim):
+    # after set_points, spread and interpolate give the same results in either order and repeatedly,
+    # and the positions are copied: changing X afterwards does not change the stencils
+    rng, g, T, X = _setup(dim, 16, 1.0, "peskin4", M=70, seed=4)
+    F = rng.standard_normal((70, dim))
+    u = rng.standard_normal(g.vector_shape)
+    f1, U1 = T.spread(F).copy(), T.interpolate(u).copy()
+    T2 = Transfer(g, "peskin4")
+    Xc = X.copy()
+    T2.set_points(Xc)
+    Xc[:] = 0.123
+    U2 = T2.interpolate(u)
+    f2 = T2.spread(F)
+    np.testing.assert_array_equal(U1, U2)
+    np.testing.assert_array_equal(f1, f2)
+    np.testing.assert_array_equal(T2.spread(F), f1)
+    np.testing.assert_array_equal(T2.interpolate(u), U1)
+
+
+def test_failed_set_points_forgets_points():
+    rng, g, T, X = _setup(2, 16, 1.0, "peskin4", M=10)
+    T.spread(np.ones((10, 2)))
+    bad = X.copy()
+    bad[3, 1] = np.inf
+    with pytest.raises(ParameterError, match="^X:.*finite") as e:
+        T.set_points(bad)
+    assert "inf" in str(e.value)
+    assert T.num_points == 0
+    with pytest.raises(ParameterError, match="^X:.*set_points"):
+        T.spread(np.ones((10, 2)))
+    T.set_points(X)
+    assert T.num_points == 10
