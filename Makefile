@@ -4,7 +4,7 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-numba \
-                python3-matplotlib python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
+                python3-matplotlib python3-h5py python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
 # FFTW plans make the Stokes solve ~2.5x faster than scipy.fft at N = 64; Debian 13 does not
 # ship python3-pyfftw, and fem_poroib then uses scipy.fft.
 OPTIONAL_APT_PACKAGES := python3-pyfftw

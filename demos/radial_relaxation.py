@@ -36,6 +36,7 @@ from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import network_state, save_npz_atomic
+from fem_poroib.output import GridVTK, NetworkXDMF
 from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
 from fem_poroib.reference import (RadialExact, RadialFD, RadialProblem, normalized_errors,
                                   radial_displacement_field)
@@ -98,6 +99,32 @@ def errors(sim, problem, reference, t):
 
 # -
 
+# ## ParaView output
+#
+# The network (displacement and force density, XDMF) and the Eulerian velocity and
+# pressure (VTK ImageData) at each report time; the pressure costs one more Stokes solve,
+# made only here.
+
+
+# +
+def open_outputs(sim, folder):
+    system = sim.system
+    net = system.network
+    writers = (NetworkXDMF(net, folder, "network", system=system), GridVTK(system.fluid.grid, folder, "fluid", net.comm))
+    write_outputs(sim, writers)
+    return writers
+
+
+def write_outputs(sim, writers):
+    if writers:
+        network_writer, grid_writer = writers
+        network_writer.write(sim.t)
+        u, p = sim.system.pressure()
+        grid_writer.write(sim.t, u, p)
+
+
+# -
+
 # ## Running it
 
 
@@ -120,6 +147,8 @@ def main(argv=None):
     parser.add_argument("--mesh", default=None,
                         help="network mesh of the same disk (any file meshio reads, or a .geo); default: gmsh, edge 1/N")
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
+    parser.add_argument("--output", default=None,
+                        help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
     check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
     check(args.dt is None or args.dt > 0, "dt", "time step must be > 0", args.dt)
@@ -144,12 +173,16 @@ def main(argv=None):
     else:
         say(f"dt = {sim.dt:.3g} (given), {steps_needed} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
+    writers = open_outputs(sim, args.output) if args.output else ()
     history = []
     for t in times:
         sim.advance_to(t)
         l2, linf = errors(sim, problem, reference, sim.t)
         history.append((sim.t, l2, linf))
         say(f"{sim.t:8.4f} {l2:11.3e} {linf:11.3e}")
+        write_outputs(sim, writers)
+    for w in writers[:1]:
+        say(f"wrote {w.close()} and {args.output}/fluid.pvd")
     per_step = sim.wall / max(sim.step_count, 1)
     say(f"end t = {sim.t:.4g}: L2 = {history[-1][1]:.3e}, Linf = {history[-1][2]:.3e}; "
         f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")

@@ -1,0 +1,218 @@
+# # Convergence of the poroelastic IB method on the radial relaxation problem
+#
+# The study of the paper's Figs. 4–5 (Strychalski, Copos, Lewis & Guy 2015, Sec. 3): the
+# radially relaxing disk of `radial_relaxation.py` on grids N = 32, 64, 128, 256, for the
+# energy-based network (neo-Hookean, eq. 20) and the lattice-spring network (Sec. 2.2), with
+#
+# * the Lagrangian mesh refined with the grid: target edge length = h = 1/N;
+# * the time step refined with the square of the grid spacing, Δt_N = Δt_32 (32/N)², where
+#   Δt_32 = 5·10⁻⁴ is a third of the stable explicit step estimated at N = 32 (the stability
+#   limit of this explicit scheme scales with h², so Δt ∝ h² keeps every run equally far
+#   inside it);
+# * errors against the exact Bessel-series solution of eqs. (43)–(45), normalised by the
+#   largest initial displacement 3·10⁻⁵: L∞ (largest error vector) and L2 (area-weighted RMS).
+#
+# It writes a JSON file (per model: rows {N, h, L2, Linf, wall_s, ...} and the fitted
+# orders), a CSV table, a markdown table for the README, and three figures: error against
+# time for every N (Fig. 4), error against h with power-law fits (Fig. 5), and error
+# against wall time (speed against accuracy).
+#
+#     python3 demos/convergence.py [--quick] [--models neo-hookean spring linear] [--out out/convergence]
+#     mpirun -n 2 python3 demos/convergence.py
+
+# +
+import csv
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
+from fem_poroib.errors import check
+from fem_poroib.forces import ELASTICITY_MODELS
+from fem_poroib.io import save_json_atomic
+from fem_poroib.reference import RadialExact, RadialProblem
+
+HERE = Path(__file__).resolve().parent
+DT_32 = 5e-4
+PAPER = {"neo-hookean": "rate slightly above 1", "spring": "rate slightly below 1, errors ~10x the energy model's"}
+
+
+def load_radial():
+    spec = importlib.util.spec_from_file_location("radial_relaxation", HERE / "radial_relaxation.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# -
+
+# ## One run
+#
+# A run records the errors every `sample` time units (the curves of Fig. 4) and the wall
+# time of its stepping loop alone (mesh generation and compilation excluded).
+
+
+# +
+def run_one(radial, model, N, t_end, sample, comm):
+    problem = RadialProblem()
+    sim, _ = radial.setup(N=N, model=model, dt=DT_32 * (32 / N) ** 2, problem=problem, comm=comm)
+    reference = RadialExact(problem)
+    times = np.round(np.arange(sample, t_end + 1e-12, sample), 12)
+    history = []
+    for t in times:
+        sim.advance_to(t)
+        l2, linf = radial.errors(sim, problem, reference, sim.t)
+        history.append((sim.t, l2, linf))
+    net = sim.system.network
+    quality = net.quality()
+    return {
+        "N": N, "h": 1.0 / N, "L2": history[-1][1], "Linf": history[-1][2], "wall_s": sim.wall,
+        "dt": sim.dt, "steps": sim.step_count, "points": net.n_global, "edge_mean": quality["edge_mean"],
+        "edge_cv": quality["edge_cv"], "ranks": comm.size,
+        "history": {"t": [h[0] for h in history], "L2": [h[1] for h in history], "Linf": [h[2] for h in history]},
+    }
+
+
+def fit_order(h, err):
+    """Least-squares power law err ≈ C h^p over the rows; returns p and C."""
+    p, logc = np.polyfit(np.log(h), np.log(err), 1)
+    return float(p), float(np.exp(logc))
+
+
+# -
+
+# ## Tables and figures (rank 0)
+
+
+# +
+def write_outputs(results, out, t_end):
+    out.mkdir(parents=True, exist_ok=True)
+    save_json_atomic(out / "convergence.json", results)
+    with open(out / "convergence.csv.tmp", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["model", "N", "h", "points", "dt", "steps", "L2", "Linf", "wall_s", "ranks"])
+        for model, res in results.items():
+            for r in res["rows"]:
+                w.writerow([model, r["N"], r["h"], r["points"], r["dt"], r["steps"], f"{r['L2']:.4e}",
+                            f"{r['Linf']:.4e}", f"{r['wall_s']:.3f}", r["ranks"]])
+    Path(out / "convergence.csv.tmp").replace(out / "convergence.csv")
+    lines = [f"| model | N | nodes | Δt | L2/qmax at t = {t_end:g} | L∞/qmax | wall s |", "|---|---|---|---|---|---|---|"]
+    for model, res in results.items():
+        for r in res["rows"]:
+            lines.append(f"| {model} | {r['N']} | {r['points']} | {r['dt']:.3g} | {r['L2']:.2e} | {r['Linf']:.2e} "
+                         f"| {r['wall_s']:.2f} |")
+    lines.append("")
+    lines.append("| model | fitted order L2 | fitted order L∞ |")
+    lines.append("|---|---|---|")
+    for model, res in results.items():
+        lines.append(f"| {model} | {res['order']:.2f} | {res['order_Linf']:.2f} |")
+    (out / "convergence.md.tmp").write_text("\n".join(lines) + "\n")
+    Path(out / "convergence.md.tmp").replace(out / "convergence.md")
+    plot(results, out)
+    return "\n".join(lines)
+
+
+def plot(results, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = list(results)
+    fig, axes = plt.subplots(2, len(models), figsize=(5 * len(models), 7), squeeze=False)
+    for j, model in enumerate(models):
+        for i, norm in enumerate(("Linf", "L2")):
+            ax = axes[i, j]
+            for r in results[model]["rows"]:
+                ax.plot(r["history"]["t"], r["history"][norm], label=f"N = {r['N']}")
+            ax.set(title=f"{model}: {norm} error / q_max", xlabel="t", yscale="log")
+            ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "error_vs_time.png", dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for model, res in results.items():
+        h = np.array([r["h"] for r in res["rows"]])
+        for ax, norm, key in ((axes[0], "L2", "order"), (axes[1], "Linf", "order_Linf")):
+            e = np.array([r[norm] for r in res["rows"]])
+            line, = ax.loglog(h, e, "o", label=f"{model}")
+            C = res["constant" if norm == "L2" else "constant_Linf"]
+            ax.loglog(h, C * h ** res[key], "--", color=line.get_color(), label=f"{C:.2g} h^{res[key]:.2f}")
+            ax.set(xlabel="h", ylabel=f"{norm} error / q_max at t = {res['t_end']:g}")
+            ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "error_vs_h.png", dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for model, res in results.items():
+        w = [r["wall_s"] for r in res["rows"]]
+        ax.loglog(w, [r["L2"] for r in res["rows"]], "o-", label=model)
+        for r in res["rows"]:
+            ax.annotate(str(r["N"]), (r["wall_s"], r["L2"]), fontsize=8)
+    ax.set(xlabel="wall time of the stepping loop (s)", ylabel="L2 error / q_max", title="speed against accuracy")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "error_vs_wall.png", dpi=110)
+    plt.close(fig)
+
+
+# -
+
+# ## The study
+
+
+# +
+def main(argv=None):
+    quiet_logging()
+    parser = ArgumentParser(prog="convergence.py", description="convergence study of the radial relaxation problem")
+    parser.add_argument("--models", nargs="+", choices=ELASTICITY_MODELS, default=["neo-hookean", "spring"])
+    parser.add_argument("--N", type=int, nargs="+", default=[32, 64, 128, 256])
+    parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
+    parser.add_argument("--sample", type=float, default=0.005, help="time between recorded errors")
+    parser.add_argument("--quick", action="store_true", help="N = 32, 64 only (for the tests)")
+    parser.add_argument("--out", default="out/convergence", help="output folder")
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.N = [32, 64]
+    for N in args.N:
+        check(N >= 16 and N % 2 == 0, "N", "grid sizes must be even integers >= 16", N)
+    check(len(set(args.N)) >= 2, "N", "a convergence study needs at least two distinct grid sizes", args.N)
+    check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
+    check(0 < args.sample <= args.t_end, "sample", "must be in (0, t-end]", args.sample)
+    comm = MPI.COMM_WORLD
+    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    radial = load_radial()
+    results = {}
+    for model in args.models:
+        rows = []
+        for N in sorted(args.N):
+            row = run_one(radial, model, N, args.t_end, args.sample, comm)
+            rows.append(row)
+            say(f"{model:12s} N = {N:4d}: {row['points']:6d} nodes, dt = {row['dt']:.3g}, L2 = {row['L2']:.3e}, "
+                f"Linf = {row['Linf']:.3e}, {row['wall_s']:.2f} s", flush=True)
+        h = np.array([r["h"] for r in rows])
+        p2, c2 = fit_order(h, [r["L2"] for r in rows])
+        pinf, cinf = fit_order(h, [r["Linf"] for r in rows])
+        results[model] = {"rows": rows, "order": p2, "constant": c2, "order_Linf": pinf, "constant_Linf": cinf,
+                          "t_end": args.t_end, "paper": PAPER.get(model, "")}
+    if comm.rank == 0:
+        table = write_outputs(results, Path(args.out), args.t_end)
+        if args.json:
+            save_json_atomic(args.json, results)
+        print(table)
+        if "neo-hookean" in results and "spring" in results:
+            ratio = [s["L2"] / e["L2"] for e, s in zip(results["neo-hookean"]["rows"], results["spring"]["rows"])]
+            print("spring / energy-model L2 error ratio per N:", " ".join(f"{x:.1f}" for x in ratio))
+        print(f"wrote {args.out}/convergence.{{json,csv,md}} and error_vs_{{time,h,wall}}.png")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
+# -

@@ -1,0 +1,60 @@
+"""ParaView output: the network XDMF and the grid VTK files read back."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from fem_poroib.fluid import PeriodicGrid
+from fem_poroib.output import GridVTK, read_vti
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_vti_roundtrip(tmp_path, dim):
+    grid = PeriodicGrid(N=8, dim=dim)
+    rng = np.random.default_rng(dim)
+    u = rng.standard_normal(grid.vector_shape)
+    p = rng.standard_normal(grid.shape)
+    writer = GridVTK(grid, tmp_path, "fluid")
+    writer.write(0.0, u, p)
+    writer.write(0.5, 2 * u)
+    first = read_vti(tmp_path / "fluid_0000.vti")
+    assert np.array_equal(first["velocity"], u) and np.array_equal(first["pressure"], p)
+    assert np.array_equal(read_vti(tmp_path / "fluid_0001.vti")["velocity"], 2 * u)
+    pvd = (tmp_path / "fluid.pvd").read_text()
+    assert 'timestep="0.5"' in pvd and "fluid_0001.vti" in pvd
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+@pytest.mark.parametrize("nproc", [1, 2])
+def test_demo_output_reads_back(tmp_path, nproc):
+    out, save = tmp_path / "pv", tmp_path / "r.npz"
+    cmd = [sys.executable, str(ROOT / "demos" / "radial_relaxation.py"), "--N", "32", "--t-end", "0.02",
+           "--output", str(out), "--save", str(save)]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == [
+        "fluid.pvd", "fluid_0000.vti", "fluid_0001.vti", "fluid_0002.vti", "network.h5", "network.xdmf"]
+    final = np.load(save)
+    with h5py.File(out / "network.h5") as f:
+        steps = sorted(f["Function/displacement"], key=lambda k: float(k.replace("_", ".")))
+        q = f[f"Function/displacement/{steps[-1]}"][:, :2]
+        x = f["Mesh/mesh/geometry"][:, :2]
+        F = f[f"Function/force_density/{steps[-1]}"][:, :2]
+    assert len(steps) == 3
+    # the same nodes and displacements as the .npz (the XDMF keeps dolfinx's node order)
+    order_h5, order_npz = np.lexsort(x.T), np.lexsort(final["s"].T)
+    assert np.allclose(x[order_h5], final["s"][order_npz], atol=1e-14)
+    assert np.allclose(q[order_h5], final["q"][order_npz], rtol=0, atol=1e-15)
+    assert np.all(np.isfinite(F)) and np.abs(F).max() > 0
+    fluid = read_vti(out / "fluid_0002.vti")
+    assert fluid["velocity"].shape == (2, 32, 32) and fluid["pressure"].shape == (32, 32)
+    assert np.all(np.isfinite(fluid["velocity"]))
