@@ -39,12 +39,12 @@ def load_demo():
     return mod
 
 
-def measure(N, steps, repeats):
+def measure(N, steps, repeats, fft):
     """One grid size, in this process."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     demo = load_demo()
     demo.quiet_logging()
-    sim, _ = demo.setup(N=N, dt=1e-6)  # a small fixed dt: the state barely moves while we time
+    sim, _ = demo.setup(N=N, dt=1e-6, fft=fft)  # a small fixed dt: the state barely moves while we time
     system = sim.system
     n_points = system.network.n_global
     sim.advance(20)  # warm-up: JIT, FFT plans, caches
@@ -112,6 +112,7 @@ def main(argv=None):
     parser.add_argument("--N", type=positive_int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--steps", type=positive_int, default=200, help="steps per timed block")
     parser.add_argument("--repeats", type=positive_int, default=7, help="timed blocks (median reported)")
+    parser.add_argument("--fft", choices=("auto", "fftw", "scipy"), default="auto", help="FFT library")
     parser.add_argument("--json", default=None, help="write the results to this JSON file")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -119,12 +120,12 @@ def main(argv=None):
         if N % 2 or N < 16:
             parser.error(f"argument --N: grid size must be an even integer >= 16, got {N}")
     if args.child:
-        print(json.dumps(measure(args.N[0], args.steps, args.repeats)))
+        print(json.dumps(measure(args.N[0], args.steps, args.repeats, args.fft)))
         return 0
     results = []
     for N in args.N:
         cmd = [sys.executable, __file__, "--child", "--N", str(N), "--steps", str(args.steps),
-               "--repeats", str(args.repeats)]
+               "--repeats", str(args.repeats), "--fft", args.fft]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
         if out.returncode != 0:

@@ -33,6 +33,7 @@ from mpi4py import MPI
 from fem_poroib import meshes
 from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
 from fem_poroib.errors import check
+from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import network_state, save_npz_atomic
@@ -57,7 +58,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
-          comm=MPI.COMM_WORLD, failure_path=None):
+          comm=MPI.COMM_WORLD, failure_path=None, fft="auto"):
     problem = problem or RadialProblem()
     check(isinstance(N, int) and N >= 16, "N", "grid size must be an even integer >= 16", N)
     if mesh is None:
@@ -68,7 +69,7 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     center = np.asarray(CENTER)
     network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
     force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm)
+    fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm, fft=fft)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
 
     def write_state(path, extra):
@@ -146,6 +147,7 @@ def main(argv=None):
     parser.add_argument("--lambda-E", dest="lambda_E", type=float, default=0.05, help="second Lame constant (>= 0)")
     parser.add_argument("--mesh", default=None,
                         help="network mesh of the same disk (any file meshio reads, or a .geo); default: gmsh, edge 1/N")
+    parser.add_argument("--fft", choices=BACKENDS, default="auto", help="FFT library (auto: FFTW if pyfftw is installed)")
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
     parser.add_argument("--output", default=None,
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
@@ -160,14 +162,14 @@ def main(argv=None):
     t_setup = time.perf_counter()
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
-                         mesh=args.mesh, comm=comm, failure_path=failure_path)
+                         mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft)
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network
     times = [t for t in REPORT_TIMES if t < args.t_end - 1e-12] + [args.t_end]
     steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation: N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
-        f"{comm.size} rank(s)")
+        f"FFT {sim.system.fluid.stokes.backend}, {comm.size} rank(s)")
     if sim.dt_stable is not None:
         say(f"dt = {sim.dt:.3g} (estimated stable dt {sim.dt_stable:.3g}), {steps_needed} steps")
     else:

@@ -106,3 +106,7 @@ def main(argv=None):
 
 def entry_point():
     run_main(main, prog="fem-poroib")
+
+
+if __name__ == "__main__":
+    entry_point()

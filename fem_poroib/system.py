@@ -35,12 +35,12 @@ class FluidCoupling:
     transfer: object
 
     @classmethod
-    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None):
+    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto"):
         from .fluid import PeriodicGrid, StokesFFT
         from .transfer import Transfer
 
         grid = PeriodicGrid(N=N, dim=dim, L=L)
-        return cls(grid, StokesFFT(grid, mu), Transfer(grid, kernel, comm=comm))
+        return cls(grid, StokesFFT(grid, mu, backend=fft), Transfer(grid, kernel, comm=comm))
 
 
 class PoroelasticSystem:
