@@ -29,10 +29,21 @@ class ArgumentParser(argparse.ArgumentParser):
         sys.exit(2)
 
 
+def _warnings_and_above(record):
+    return record.levelno >= logging.WARNING
+
+
 def quiet_logging():
-    """Keep the JIT compilers' INFO lines out of the demos' output."""
+    """Keep the JIT compilers' INFO lines out of the demos' output.
+
+    The form compiler's C build (cffi → setuptools) resets the root logger's level to INFO while
+    it runs, so a level is not enough: a filter on the root logger drops its INFO records.
+    """
     for name in ("", "ffcx", "UFL", "dolfinx"):
         logging.getLogger(name).setLevel(logging.WARNING)
+    root = logging.getLogger()
+    if _warnings_and_above not in root.filters:
+        root.addFilter(_warnings_and_above)
 
 
 def run_main(main, argv=None, prog=None):
