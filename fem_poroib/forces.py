@@ -10,8 +10,9 @@ and the nodal force (not force density) on node k is (eqs. 18, 31–32)
 
 which dolfinx assembles from ``−ufl.derivative(E, q, v)``: no stress is coded by hand.  The
 force density is ``F_k = F̃_k / dA_k`` (eq. 33).  A material is its strain energy density
-alone: any callable ``W(A, p)`` returning a UFL expression works, with ``p`` a namespace of
-its named parameters (held as ``fem.Constant`` so that changing a value does not recompile).
+alone: any callable ``W(A)`` or ``W(A, p)`` returning a UFL expression works, with ``p`` a
+namespace of its named parameters (held as ``fem.Constant`` so that changing a value does not
+recompile).
 
 Built in (n = spatial dimension):
 
@@ -23,6 +24,7 @@ For P1 elements A is constant on each cell, so W(A) is too and the one-point qua
 rule used by default integrates any W(A) exactly.
 """
 
+import inspect
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Callable
@@ -138,7 +140,11 @@ class HyperelasticForce(EnergyForce):
         self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
         A = ufl.Identity(network.dim) + ufl.grad(network.q)
         dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
-        super().__init__(network, material.W(A, SimpleNamespace(**self.constants)) * dx)
+        if len(inspect.signature(material.W).parameters) == 1:  # W(A): a density without named parameters
+            W = material.W(A)
+        else:
+            W = material.W(A, SimpleNamespace(**self.constants))
+        super().__init__(network, W * dx)
 
     def set_parameter(self, name, value):
         self.constants[name].value = value

@@ -133,6 +133,28 @@ def test_user_energy(network):
         assert abs(-(Ep - Em) / (2 * eps) - F[k, 0]) < 1e-7 * np.abs(F).max()
 
 
+def test_user_energy_of_A_alone(network):
+    """W(A) without parameters: a Mooney-Rivlin-like density, checked by central differences."""
+    import ufl
+
+    def W(A):
+        C = A.T * A
+        J = ufl.det(A)
+        return 0.3 * (ufl.tr(C) - 2 - 2 * ufl.ln(J)) + 0.1 * (J - 1) ** 2 + 0.02 * ufl.tr(C * C)
+
+    force = HyperelasticForce(network, Material("mr", W))
+    deform(network)
+    F = force.compute().copy()
+    if network.comm.size == 1:
+        k, eps = 17, 1e-6
+        network.q_local[k, 1] += eps
+        Ep = force.energy()
+        network.q_local[k, 1] -= 2 * eps
+        Em = force.energy()
+        network.q_local[k, 1] += eps
+        assert abs(-(Ep - Em) / (2 * eps) - F[k, 1]) < 1e-7 * np.abs(F).max()
+
+
 def test_bad_moduli():
     with pytest.raises(ParameterError, match="mu_E"):
         neo_hookean(-1.0, 0.05)
