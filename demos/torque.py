@@ -124,10 +124,12 @@ def plot(results, snapshot, out):
         im = ax.imshow(speed.T, origin="lower", extent=(0, 1, 0, 1), cmap="viridis")
         step = max(1, N // 32)
         X, Y = np.meshgrid(x[::step], x[::step], indexing="ij")
-        ax.quiver(X, Y, u[0, ::step, ::step], u[1, ::step, ::step], color="w")
+        ux, uy = u[0, ::step, ::step], u[1, ::step, ::step]
+        ref = np.percentile(np.hypot(ux, uy), 95) or 1.0  # arrows scaled so the 95th percentile is one cell
+        ax.quiver(X, Y, ux, uy, color="w", angles="xy", scale_units="xy", scale=ref * N / step)
         ax.plot(snapshot["X"][:, 0], snapshot["X"][:, 1], ",", color="k", alpha=0.3)
         fig.colorbar(im, ax=ax, label="|u|")
-        ax.set(title=f"linear model, N = {N}, t = {snapshot['t']:.3g}: spurious rotational flow (Fig. 12b)")
+        ax.set_title(f"linear model, N = {N}, t = {snapshot['t']:.3g}: velocity (cf. Fig. 12b)", fontsize=9)
         fig.tight_layout()
         fig.savefig(out / "rotational_flow.png", dpi=110)
         plt.close(fig)
@@ -162,7 +164,7 @@ def main(argv=None):
     for model in MODELS:
         runs = []
         for N in sorted(args.N):
-            want = args.snapshot_time if (model == "linear" and N == finest) else None
+            want = min(args.snapshot_time, args.t_end) if (model == "linear" and N == finest) else None
             run, snap = run_one(radial, model, N, args.t_end, args.every, comm, want)
             snapshot = snap or snapshot
             runs.append(run)

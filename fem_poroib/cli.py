@@ -11,7 +11,7 @@ import sys
 
 from mpi4py import MPI
 
-from .errors import InstabilityError, ParameterError
+from .errors import InstabilityError, ParameterError, check
 
 __all__ = ["ArgumentParser", "run_main", "main", "quiet_logging"]
 
@@ -88,12 +88,28 @@ def _mesh(args):
     from . import meshes
     from .structures import Network
 
-    msh = meshes.disk(MPI.COMM_WORLD, R=args.R, h=args.h)
+    comm = MPI.COMM_WORLD
+    if args.shape == "disk":
+        h = args.h if args.h is not None else 1 / 64
+        msh = meshes.disk(comm, R=args.R, h=h)
+        what = f"disk R = {args.R}, h = {h}"
+    else:
+        h = args.h if args.h is not None else 9.37
+        msh = meshes.capsule(comm, length=args.length, width=args.width, h=h)
+        what = f"capsule {args.length} x {args.width}, h = {h}"
     net = Network(msh)
     qual = net.quality()
-    if MPI.COMM_WORLD.rank == 0:
-        print(f"disk R={args.R} h={args.h}: {net.n_global} nodes; edge mean {qual['edge_mean']:.4g}, "
-              f"cv {qual['edge_cv']:.3f}, min angle {qual['min_angle_deg']:.1f} deg")
+    if comm.rank == 0:
+        print(f"{what}: {net.n_global} nodes, {msh.topology.index_map(2).size_global} triangles; "
+              f"edge mean {qual['edge_mean']:.4g}, cv {qual['edge_cv']:.3f}, min angle {qual['min_angle_deg']:.1f} deg")
+    if args.output:
+        from dolfinx.io import XDMFFile
+
+        check(args.output.endswith(".xdmf"), "output", "mesh file name must end in .xdmf", args.output)
+        with XDMFFile(comm, args.output, "w") as fh:
+            fh.write_mesh(msh)
+        if comm.rank == 0:
+            print(f"wrote {args.output}")
     return 0
 
 
@@ -108,9 +124,13 @@ def main(argv=None):
     ref.add_argument("--lambda-E", dest="lambda_E", type=float, default=0.05)
     ref.add_argument("--xi", type=float, default=1.0)
     ref.add_argument("--dim", type=int, choices=(2, 3), default=2)
-    mesh = sub.add_parser("mesh", help="mesh the paper's disk and report its quality")
-    mesh.add_argument("--R", type=float, default=0.3)
-    mesh.add_argument("--h", type=float, default=1 / 64)
+    mesh = sub.add_parser("mesh", help="mesh a disk or capsule with gmsh and report its quality")
+    mesh.add_argument("shape", choices=("disk", "capsule"))
+    mesh.add_argument("--h", type=float, default=None, help="target edge length (disk: 1/64, capsule: 9.37)")
+    mesh.add_argument("--R", type=float, default=0.3, help="disk radius")
+    mesh.add_argument("--length", type=float, default=300.0, help="capsule length")
+    mesh.add_argument("--width", type=float, default=100.0, help="capsule width")
+    mesh.add_argument("--output", default=None, help="write the mesh to this .xdmf file")
     args = parser.parse_args(argv)
     return {"info": _info, "reference": _reference, "mesh": _mesh}[args.command](args)
 

@@ -1,5 +1,10 @@
 """Network meshes: gmsh builders for the paper's geometries and a reader for any mesh file meshio reads.
 
+The meshes are made by gmsh's frontal-Delaunay algorithm (``Mesh.Algorithm = 6``), whose
+nearly equilateral triangles the lattice-spring model needs for isotropy (the paper used
+DistMesh for the same reason); ``Network.quality()`` reports edge-length mean and
+coefficient of variation and the smallest angle.
+
 The geometries live as gmsh ``.geo`` sources in the repository's ``meshes/`` folder, with
 their parameters declared by ``DefineConstant`` (so the same file works from the gmsh GUI,
 ``gmsh -setnumber h 0.01 meshes/disk.geo -2``, and from here).  gmsh runs on rank 0 and the
@@ -19,7 +24,7 @@ from mpi4py import MPI
 from . import compat
 from .errors import ParameterError, check
 
-__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "ball", "load", "check_mesh", "signed_volumes"]
+__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
 
@@ -65,6 +70,15 @@ def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
     check(R > 0, "R", "disk radius must be > 0", R)
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
     return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
+
+
+def capsule(comm=MPI.COMM_WORLD, length=300.0, width=100.0, center=(0.0, 0.0), h=9.37):
+    """A capsule (rectangle with semicircular caps) network: the crawling cell of Sec. 4.2."""
+    check(width > 0, "width", "capsule width must be > 0", width)
+    check(length >= width, "length", f"capsule length must be >= its width {width}", length)
+    check(h > 0 and h < width / 2, "h", f"mesh edge length must be in (0, width/2 = {width / 2})", h)
+    params = {"Lc": length, "Wc": width, "xc": center[0], "yc": center[1], "h": h}
+    return from_geo(comm, geo_path("capsule"), params)
 
 
 def ball(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5, 0.5), h=1 / 16):

@@ -1,0 +1,69 @@
+"""The convergence study and the torque test, in their short forms."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(script, args, nproc=1):
+    cmd = [sys.executable, str(ROOT / "demos" / script), *args]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("conv")
+    out = {}
+    for nproc in (1, 2):
+        path = tmp / f"c{nproc}.json"
+        run("convergence.py", ["--quick", "--out", str(tmp / f"out{nproc}"), "--json", str(path)], nproc)
+        out[nproc] = json.loads(path.read_text())
+    return out, tmp
+
+
+def test_convergence_quick_decreases_and_energy_model_wins(quick):
+    results, tmp = quick
+    res = results[1]
+    for model in ("neo-hookean", "spring"):
+        rows = res[model]["rows"]
+        assert [r["N"] for r in rows] == [32, 64]
+        for r in rows:
+            assert {"N", "h", "L2", "Linf", "wall_s"} <= set(r)
+        assert rows[1]["L2"] < rows[0]["L2"] and rows[1]["Linf"] < rows[0]["Linf"]
+        assert res[model]["order"] > 0.5
+    for e, s in zip(res["neo-hookean"]["rows"], res["spring"]["rows"]):
+        assert e["L2"] < s["L2"] / 3 and e["Linf"] < s["Linf"] / 3
+    for name in ("convergence.csv", "convergence.md", "error_vs_time.png", "error_vs_h.png", "error_vs_wall.png"):
+        assert (tmp / "out1" / name).stat().st_size > 0
+
+
+def test_convergence_parallel_matches_serial(quick):
+    results, _ = quick
+    for model in ("neo-hookean", "spring"):
+        for a, b in zip(results[1][model]["rows"], results[2][model]["rows"]):
+            assert b["ranks"] == 2
+            assert abs(a["L2"] - b["L2"]) <= 1e-8 * a["L2"] and abs(a["Linf"] - b["Linf"]) <= 1e-8 * a["Linf"]
+
+
+def test_torque_short(tmp_path):
+    path = tmp_path / "t.json"
+    run("torque.py", ["--N", "32", "--t-end", "0.02", "--out", str(tmp_path), "--json", str(path)])
+    res = json.loads(path.read_text())
+    lin, nh = res["linear"], res["neo-hookean"]
+    # neo-Hookean: rounding level; linear: measured 4.9e-9 (3.7e-5 of |F|R) at N = 32
+    assert nh["runs"][0]["max_torque_relative"] < 1e-11
+    assert lin["runs"][0]["max_torque_relative"] > 1e-6
+    assert lin["max_torque"] > 1e6 * nh["max_torque"]
+    assert {"max_torque", "max_q_theta"} <= set(lin) and {"max_torque", "max_q_theta"} <= set(nh)
+    assert (tmp_path / "torque.png").stat().st_size > 0 and (tmp_path / "rotational_flow.png").stat().st_size > 0
