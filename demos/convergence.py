@@ -23,7 +23,7 @@
 # +
 import csv
 import importlib.util
-import sys
+import io
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,7 @@ from mpi4py import MPI
 from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS
-from fem_poroib.io import save_json_atomic
+from fem_poroib.io import save_bytes_atomic, save_json_atomic
 from fem_poroib.reference import RadialExact, RadialProblem
 
 HERE = Path(__file__).resolve().parent
@@ -91,14 +91,14 @@ def fit_order(h, err):
 def write_outputs(results, out, t_end):
     out.mkdir(parents=True, exist_ok=True)
     save_json_atomic(out / "convergence.json", results)
-    with open(out / "convergence.csv.tmp", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["model", "N", "h", "points", "dt", "steps", "L2", "Linf", "wall_s", "ranks"])
-        for model, res in results.items():
-            for r in res["rows"]:
-                w.writerow([model, r["N"], r["h"], r["points"], r["dt"], r["steps"], f"{r['L2']:.4e}",
-                            f"{r['Linf']:.4e}", f"{r['wall_s']:.3f}", r["ranks"]])
-    Path(out / "convergence.csv.tmp").replace(out / "convergence.csv")
+    table = io.StringIO()
+    w = csv.writer(table)
+    w.writerow(["model", "N", "h", "points", "dt", "steps", "L2", "Linf", "wall_s", "ranks"])
+    for model, res in results.items():
+        for r in res["rows"]:
+            w.writerow([model, r["N"], r["h"], r["points"], r["dt"], r["steps"], f"{r['L2']:.4e}",
+                        f"{r['Linf']:.4e}", f"{r['wall_s']:.3f}", r["ranks"]])
+    save_bytes_atomic(out / "convergence.csv", table.getvalue().encode())
     lines = [f"| model | N | nodes | Δt | L2/qmax at t = {t_end:g} | L∞/qmax | wall s |", "|---|---|---|---|---|---|---|"]
     for model, res in results.items():
         for r in res["rows"]:
@@ -109,8 +109,7 @@ def write_outputs(results, out, t_end):
     lines.append("|---|---|---|")
     for model, res in results.items():
         lines.append(f"| {model} | {res['order']:.2f} | {res['order_Linf']:.2f} |")
-    (out / "convergence.md.tmp").write_text("\n".join(lines) + "\n")
-    Path(out / "convergence.md.tmp").replace(out / "convergence.md")
+    save_bytes_atomic(out / "convergence.md", ("\n".join(lines) + "\n").encode())
     plot(results, out)
     return "\n".join(lines)
 

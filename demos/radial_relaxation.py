@@ -24,14 +24,14 @@
 #     mpirun -n 2 python3 demos/radial_relaxation.py --N 128 --save out/radial.npz
 
 # +
-import sys
+import math
 import time
 
 import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, check_writable, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
@@ -46,6 +46,8 @@ from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
 CENTER = (0.5, 0.5)
 MU_FLUID = 1.0
+MAX_N = 2048
+MAX_STEPS = 10**8
 REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # -
 
@@ -60,7 +62,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto"):
     problem = problem or RadialProblem()
-    check(isinstance(N, int) and N >= 16, "N", "grid size must be an even integer >= 16", N)
+    check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N", f"grid size must be an even integer in [16, {MAX_N}]", N)
     if mesh is None:
         msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
     else:  # a mesh of the same disk from elsewhere (any file meshio reads, or a .geo)
@@ -138,7 +140,9 @@ def main(argv=None):
                         help="energy model (neo-hookean, eq. 20; linear, eq. 21) or lattice springs (Sec. 2.2)")
     parser.add_argument("--kernel", choices=sorted(KERNELS), default=DEFAULT_KERNEL)
     parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
-    parser.add_argument("--dt", type=float, default=None, help="time step (default: half the estimated stable step)")
+    parser.add_argument("--dt", type=float, default=None,
+                        help="time step (default: the largest of {1, 1.25, 2, 2.5, 4, 5, 8}x10^k below half the "
+                             "stable step estimated by power iteration)")
     parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
                         help="Bessel series (default) or the paper's refined 1-D finite differences")
     parser.add_argument("--mu", type=float, default=MU_FLUID, help="fluid viscosity (> 0)")
@@ -152,10 +156,17 @@ def main(argv=None):
     parser.add_argument("--output", default=None,
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
-    check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
-    check(args.dt is None or args.dt > 0, "dt", "time step must be > 0", args.dt)
+    check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "final time must be finite and > 0", args.t_end)
+    check(args.dt is None or (math.isfinite(args.dt) and 0 < args.dt <= args.t_end), "dt",
+          "time step must be finite, > 0 and <= t-end", args.dt)
+    check(args.dt is None or args.t_end / args.dt <= MAX_STEPS, "dt",
+          f"time step too small: more than {MAX_STEPS:.0e} steps to t-end", args.dt)
     check(args.save is None or args.save.endswith(".npz"), "save", "output file name must end in .npz", args.save)
     comm = MPI.COMM_WORLD
+    if args.save:
+        check_writable(args.save, "save", comm)
+    if args.output:
+        check_writable(args.output, "output", comm, folder=True)
     say = print if comm.rank == 0 else (lambda *a, **k: None)
 
     failure_path = args.save[:-4] + ".last_good.npz" if args.save else "radial_relaxation.last_good.npz"

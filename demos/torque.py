@@ -79,8 +79,7 @@ def run_one(radial, model, N, t_end, every, comm, snapshot_time=None):
         q_r.append(comm.allreduce(float(qr.max()) if qr.size else 0.0, op=MPI.MAX))
         if snapshot_time is not None and snapshot is None and sim.t >= snapshot_time - 1e-12:
             system.evaluate()  # the Eulerian velocity of the current state
-            boundary = net.gather(net.X)
-            snapshot = {"t": sim.t, "u": system.u_grid.copy(), "X": boundary}
+            snapshot = {"t": sim.t, "u": system.u_grid.copy(), "X": net.gather(net.X)}  # all nodes, on rank 0
     return {
         "N": N, "dt": sim.dt, "steps": sim.step_count, "points": net.n_global, "wall_s": sim.wall,
         "max_torque": float(np.max(np.abs(tau))), "max_torque_relative": float(np.max(np.abs(tau) / np.array(scale))),

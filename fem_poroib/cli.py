@@ -13,7 +13,7 @@ from mpi4py import MPI
 
 from .errors import InstabilityError, ParameterError, check
 
-__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging"]
+__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable"]
 
 
 def _say(message):
@@ -44,6 +44,31 @@ def quiet_logging():
     root = logging.getLogger()
     if _warnings_and_above not in root.filters:
         root.addFilter(_warnings_and_above)
+
+
+def check_writable(path, name, comm=None, folder=False):
+    """Refuse, before a run starts, an output file (or folder) that cannot be written (collective).
+
+    Creates the folder (and the file's parent folder) if needed; writes and removes a probe file.
+    """
+    import tempfile
+    from pathlib import Path
+
+    comm = comm or MPI.COMM_WORLD
+    error = None
+    if comm.rank == 0:
+        target = Path(path) if folder else Path(path).parent
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=target, prefix=".write-test-"):
+                pass
+            if not folder and Path(path).is_dir():
+                raise OSError(f"{path} is a folder")
+        except OSError as exc:
+            error = ParameterError(name, f"cannot write there ({exc.strerror or exc})", str(path))
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise error
 
 
 def run_main(main, argv=None, prog=None):
@@ -89,6 +114,9 @@ def _mesh(args):
     from .structures import Network
 
     comm = MPI.COMM_WORLD
+    if args.output:
+        check(args.output.endswith(".xdmf"), "output", "mesh file name must end in .xdmf", args.output)
+        check_writable(args.output, "output", comm)
     if args.shape == "disk":
         h = args.h if args.h is not None else 1 / 64
         msh = meshes.disk(comm, R=args.R, h=h)
@@ -105,7 +133,6 @@ def _mesh(args):
     if args.output:
         from dolfinx.io import XDMFFile
 
-        check(args.output.endswith(".xdmf"), "output", "mesh file name must end in .xdmf", args.output)
         with XDMFFile(comm, args.output, "w") as fh:
             fh.write_mesh(msh)
         if comm.rank == 0:

@@ -17,7 +17,6 @@ from dolfinx.io import gmshio
 from .io import cache_dir
 
 __all__ = [
-    "DOLFINX_VERSION",
     "function_space",
     "vector_function_space",
     "form",
@@ -31,7 +30,6 @@ __all__ = [
     "create_mesh",
 ]
 
-DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
 
 
 def function_space(msh, family="Lagrange", degree=1, size=None):

@@ -6,7 +6,11 @@ status 2 with no traceback.  An :class:`InstabilityError` is raised by a run
 that went unstable; they turn it into exit status 3.
 """
 
-__all__ = ["ParameterError", "InstabilityError", "check"]
+__all__ = ["ParameterError", "InstabilityError", "check", "is_real", "is_integer"]
+
+import numbers
+
+import numpy as np
 
 
 class ParameterError(ValueError):
@@ -33,3 +37,13 @@ def check(condition, name, allowed, value=None):
     """Raise :class:`ParameterError` unless ``condition`` holds."""
     if not condition:
         raise ParameterError(name, allowed, value)
+
+
+def is_real(v):
+    """A finite real number (not a bool)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def is_integer(v):
+    """An integer (not a bool)."""
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)

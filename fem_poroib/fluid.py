@@ -56,7 +56,7 @@ import numba
 import numpy as np
 import scipy.fft as sfft
 
-from .errors import check, ParameterError
+from .errors import ParameterError, check, is_integer
 
 __all__ = ["PeriodicGrid", "StokesFFT", "BACKENDS", "fftw_available"]
 
@@ -79,17 +79,20 @@ def _wisdom_path():
     return os.path.join(cache_dir("fftw"), "wisdom.pickle")
 
 
-def _with_wisdom(make_plans):
+def _with_wisdom(make_plans, comm=None):
     """Make FFTW plans with the machine's cached wisdom, and cache what planning learnt.
 
-    With the same wisdom FFTW makes the same plans, so runs (and ranks) on a machine repeat each
-    other to the last bit once the wisdom for a grid is cached; without it, FFTW_MEASURE may
-    choose differently from run to run and results differ at rounding level.
+    With the same wisdom FFTW makes the same plans, so runs on a machine repeat each other to the
+    last bit once the wisdom for a grid is cached; without it, FFTW_MEASURE may choose differently
+    from run to run and results differ at rounding level.  With a communicator, rank 0 plans
+    first and hands its wisdom to the others, so every rank makes the same plans, and only
+    rank 0 writes the cache (collective).
     """
     global _wisdom_loaded
     fftw = _load_pyfftw()
+    root = comm is None or comm.rank == 0
     path = _wisdom_path()
-    if not _wisdom_loaded:
+    if root and not _wisdom_loaded:
         _wisdom_loaded = True
         try:
             with open(path, "rb") as fh:
@@ -97,9 +100,14 @@ def _with_wisdom(make_plans):
         except (OSError, pickle.UnpicklingError, EOFError, ValueError, TypeError):
             pass  # no or unusable wisdom: plan afresh
     before = fftw.export_wisdom()
-    plans = make_plans()
+    plans = make_plans() if root else None
+    if comm is not None and comm.size > 1:
+        wisdom = comm.bcast(fftw.export_wisdom() if root else None, root=0)
+        if not root:
+            fftw.import_wisdom(wisdom)
+            plans = make_plans()
     after = fftw.export_wisdom()
-    if after != before:
+    if root and after != before:
         try:
             from .io import save_bytes_atomic
 
@@ -148,9 +156,6 @@ def empty_grid(shape):
     return _nrt_empty(tuple(shape))
 
 
-def _is_int(x):
-    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
-
 
 @dataclass(frozen=True)
 class PeriodicGrid:
@@ -165,9 +170,9 @@ class PeriodicGrid:
     L: float = 1.0
 
     def __post_init__(self):
-        check(_is_int(self.N) and self.N >= 8 and self.N % 2 == 0,
+        check(is_integer(self.N) and self.N >= 8 and self.N % 2 == 0,
               "N", "must be an even integer >= 8", self.N)
-        check(_is_int(self.dim) and self.dim in (2, 3), "dim", "must be 2 or 3", self.dim)
+        check(is_integer(self.dim) and self.dim in (2, 3), "dim", "must be 2 or 3", self.dim)
         ok = isinstance(self.L, (int, float, np.integer, np.floating)) and not isinstance(self.L, bool)
         check(ok and np.isfinite(self.L) and self.L > 0, "L", "box length must be a finite number > 0", self.L)
         object.__setattr__(self, "N", int(self.N))
@@ -306,12 +311,12 @@ class StokesFFT:
     scipy.fft, ``os.cpu_count() + 1 + workers``), passed to ``scipy.fft`` or to the FFTW plans.
     """
 
-    def __init__(self, grid, mu, workers=None, backend="auto"):
+    def __init__(self, grid, mu, workers=None, backend="auto", comm=None):
         if not isinstance(grid, PeriodicGrid):
             raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
         ok = isinstance(mu, (int, float, np.integer, np.floating)) and not isinstance(mu, bool)
         check(ok and np.isfinite(mu) and mu > 0, "mu", "fluid viscosity must be > 0", mu)
-        check(workers is None or (_is_int(workers) and workers != 0), "workers",
+        check(workers is None or (is_integer(workers) and workers != 0), "workers",
               "must be None or a non-zero integer", workers)
         if not isinstance(backend, str) or backend not in BACKENDS:
             raise ParameterError("backend", "must be one of " + ", ".join(repr(b) for b in BACKENDS), backend)
@@ -321,6 +326,7 @@ class StokesFFT:
                 raise ParameterError("backend", "pyfftw is not installed; use 'scipy'", backend)
             backend = "scipy" if fftw is None else "fftw"
         self.grid = grid
+        self.comm = comm  # ranks that solve the same problem (the replicated grid): they share FFTW plans
         self.mu = float(mu)
         self.workers = workers
         self.backend = backend
@@ -351,7 +357,7 @@ class StokesFFT:
             Q[a] = K[a] * inv_k2
         if backend == "fftw":
             # FFTW's inverse transform is unnormalised (execute() applies no normalise_idft):
-            # the 1/N^d of irfftn is folded into the multipliers (exact for N a power of two)
+            # the 1/N^d of irfftn is folded into the multipliers (a rounding-level difference from scipy's normalisation)
             P /= float(N) ** d
             Q /= float(N) ** d
         self._hshape = k2.shape                   # (N, .., N/2 + 1)
@@ -383,7 +389,7 @@ class StokesFFT:
         self._fh = _aligned_empty((d,) + self._hshape, np.complex128)
         self._fout = _aligned_empty(g.vector_shape)
         kw = {"threads": self._nthreads, "planning_timelimit": _PLAN_TIME_LIMIT}
-        self._fwd, self._inv = _with_wisdom(lambda: (
+        self._fwd, self._inv = _with_wisdom(comm=self.comm, make_plans=lambda: (
             fftw.FFTW(self._fin, self._fh, axes=self._axes, direction="FFTW_FORWARD", flags=(self.planner,), **kw),
             fftw.FFTW(self._fh, self._fout, axes=self._axes, direction="FFTW_BACKWARD",
                       flags=(self.planner, "FFTW_DESTROY_INPUT"), **kw)))
@@ -400,7 +406,7 @@ class StokesFFT:
         g = self.grid
         self._ph = _aligned_empty(self._hshape, np.complex128)
         self._pout = _aligned_empty(g.shape)
-        self._pinv = _with_wisdom(lambda: fftw.FFTW(
+        self._pinv = _with_wisdom(comm=self.comm, make_plans=lambda: fftw.FFTW(
             self._ph, self._pout, axes=tuple(range(g.dim)), direction="FFTW_BACKWARD",
             flags=(self.planner, "FFTW_DESTROY_INPUT"), threads=self._nthreads, planning_timelimit=_PLAN_TIME_LIMIT))
         self._pr = self._ph.reshape(-1).view(np.float64).reshape(-1, 2)
@@ -461,6 +467,9 @@ class StokesFFT:
 
     def solve(self, f, pressure=False, out=None):
         """Velocity u (d, N, .., N) for the force density f (d, N, .., N); with ``pressure=True`` (u, p).
+
+        With a communicator and FFTW, the first ``pressure=True`` call makes the pressure plan on
+        every rank: make it on all ranks together.
 
         ``out`` (optional, float64 of the shape of f) receives u.  The mean and
         the Nyquist modes of u and p are zero (see the module docstring).  f is not modified.

@@ -10,9 +10,9 @@ and the nodal force (not force density) on node k is (eqs. 18, 31–32)
 
 which dolfinx assembles from ``−ufl.derivative(E, q, v)``: no stress is coded by hand.  The
 force density is ``F_k = F̃_k / dA_k`` (eq. 33).  A material is its strain energy density
-alone: any callable ``W(A)`` or ``W(A, p)`` returning a UFL expression works, with ``p`` a
-namespace of its named parameters (held as ``fem.Constant`` so that changing a value does not
-recompile).
+alone: any callable ``W(A, p)`` returning a UFL expression works, with ``p`` a namespace of
+its named parameters (held as ``fem.Constant`` so that changing a value does not recompile);
+a ``W(A)`` of one argument is called so and may have no parameters.
 
 Built in (n = spatial dimension):
 
@@ -36,7 +36,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from . import compat, meshes
-from .errors import ParameterError, check
+from .errors import ParameterError, check, is_real
 
 __all__ = ["Material", "neo_hookean", "linear_elastic", "MATERIALS", "get_material", "EnergyForce",
            "HyperelasticForce", "SpringForce", "ELASTICITY_MODELS", "elastic_force"]
@@ -49,10 +49,24 @@ class Material:
     name: str
     W: Callable
     parameters: dict = field(default_factory=dict)
+    validate: Callable = None  # validate(parameters, dim): range checks that depend on the dimension
 
     def __post_init__(self):
         for key, value in self.parameters.items():
             check(np.isfinite(value), key, "must be a finite number", value)
+        if self.takes_parameters is False and self.parameters:
+            raise ParameterError("parameters", f"material {self.name!r}: W(A) takes no parameters; write W(A, p)",
+                                 sorted(self.parameters))
+
+    @property
+    def takes_parameters(self):
+        """False if W is written W(A) (one parameter without default), True for W(A, p)."""
+        try:
+            params = [q for q in inspect.signature(self.W).parameters.values() if q.default is q.empty
+                      and q.kind in (q.POSITIONAL_ONLY, q.POSITIONAL_OR_KEYWORD)]
+        except (TypeError, ValueError):  # builtins without a signature: assume W(A, p)
+            return True
+        return len(params) != 1
 
 
 def _neo_hookean_W(A, p):
@@ -68,22 +82,28 @@ def _linear_W(A, p):
     return p.mu_E * ufl.tr(E * E) + p.lambda_E / 2 * ufl.tr(E) ** 2
 
 
-def _check_moduli(mu_E, lambda_E, dim=2):
-    check(mu_E > 0, "mu_E", "elastic shear modulus must be > 0", mu_E)
-    # Strong ellipticity / positive bulk modulus of the linearised material: κ_E = 2μ_E/n + λ_E > 0.
-    check(2 * mu_E / dim + lambda_E > 0, "lambda_E", f"must be > -2*mu_E/{dim} (positive bulk modulus)", lambda_E)
+def _check_moduli(parameters, dim=2):
+    mu_E, lambda_E = parameters["mu_E"], parameters["lambda_E"]
+    check(is_real(mu_E) and mu_E > 0, "mu_E", "elastic shear modulus must be finite and > 0", mu_E)
+    # Positive bulk modulus of the linearised material: κ_E = 2μ_E/n + λ_E > 0.
+    check(is_real(lambda_E) and 2 * mu_E / dim + lambda_E > 0, "lambda_E",
+          f"must be finite and > -2*mu_E/{dim} (positive bulk modulus in {dim}-D)", lambda_E)
+
+
+def _moduli_material(name, W, mu_E, lambda_E):
+    parameters = {"mu_E": mu_E, "lambda_E": lambda_E}
+    _check_moduli(parameters)
+    return Material(name, W, {k: float(v) for k, v in parameters.items()}, validate=_check_moduli)
 
 
 def neo_hookean(mu_E, lambda_E):
     """Compressible neo-Hookean material of eq. (20)."""
-    _check_moduli(mu_E, lambda_E)
-    return Material("neo-hookean", _neo_hookean_W, {"mu_E": float(mu_E), "lambda_E": float(lambda_E)})
+    return _moduli_material("neo-hookean", _neo_hookean_W, mu_E, lambda_E)
 
 
 def linear_elastic(mu_E, lambda_E):
     """Linear elasticity of eq. (21) (not frame invariant: see the paper's Appendix B)."""
-    _check_moduli(mu_E, lambda_E)
-    return Material("linear", _linear_W, {"mu_E": float(mu_E), "lambda_E": float(lambda_E)})
+    return _moduli_material("linear", _linear_W, mu_E, lambda_E)
 
 
 MATERIALS = {"neo-hookean": neo_hookean, "linear": linear_elastic}
@@ -136,17 +156,28 @@ class HyperelasticForce(EnergyForce):
     def __init__(self, network, material, quadrature_degree=1):
         check(quadrature_degree >= 0, "quadrature_degree", "must be >= 0", quadrature_degree)
         self.material = material
+        self._values = dict(material.parameters)
+        if material.validate is not None:
+            material.validate(self._values, network.dim)
         msh = network.mesh
         self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
         A = ufl.Identity(network.dim) + ufl.grad(network.q)
         dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
-        if len(inspect.signature(material.W).parameters) == 1:  # W(A): a density without named parameters
-            W = material.W(A)
-        else:
+        if material.takes_parameters:
             W = material.W(A, SimpleNamespace(**self.constants))
+        else:  # W(A): a density without named parameters
+            W = material.W(A)
         super().__init__(network, W * dx)
 
     def set_parameter(self, name, value):
+        """Change a parameter's value (checked like the material's own; no recompilation)."""
+        if name not in self.constants:
+            raise ParameterError("name", f"material {self.material.name!r} has parameters {sorted(self.constants)}", name)
+        check(is_real(value), name, "must be a finite number", value)
+        values = dict(self._values, **{name: float(value)})
+        if self.material.validate is not None:
+            self.material.validate(values, self.network.dim)
+        self._values = values
         self.constants[name].value = value
 
 

@@ -63,15 +63,16 @@ def nice_dt(dt_max):
     """The largest value of the form {1, 1.25, 2, 2.5, 4, 5, 8}·10^k not above ``dt_max``.
 
     A thousand times its decade is a whole number of such steps (8·10^k · 125 = 10^(k+3)), so
-    report times that are round numbers are whole numbers of steps; and the choice does not move with rounding-level differences in the
-    estimate (serial and parallel runs agree).  At most a factor 1.6 below ``dt_max``.
+    report times that are round numbers are whole numbers of steps; and rounding-level
+    differences in the estimate (serial against parallel runs) change the choice only if the
+    estimate sits within rounding of one of these values.  At most a factor 1.6 below ``dt_max``.
     """
     check(dt_max > 0 and math.isfinite(dt_max), "dt", "estimated stable time step must be finite and > 0", dt_max)
     k = math.floor(math.log10(dt_max))
-    for m in (8.0, 5.0, 4.0, 2.5, 2.0, 1.25, 1.0):
+    for m in (8.0, 5.0, 4.0, 2.5, 2.0, 1.25):
         if m * 10.0**k <= dt_max * (1 + 1e-12):
             return m * 10.0**k
-    return 10.0 ** (k - 1) * 8.0
+    return 10.0**k  # 1·10^k <= dt_max by the choice of k
 
 
 class Simulation:
@@ -91,9 +92,15 @@ class Simulation:
         self.writer = writer  # callable(path, extra) that writes the gathered state (collective)
         self.wall = 0.0
         check(0 < safety <= 1, "safety", "fraction of the stable time step must be in (0, 1]", safety)
+        jmin = system.network.min_jacobian()
+        check(0.0 < jmin < math.inf, "initial state",
+              "the network must start with finite positions and no inverted element (min det A > 0)", jmin)
         self.dt_stable = None
         if dt is None:
             self.dt_stable = self.estimate_stable_dt()
+            check(0.0 < self.dt_stable < math.inf, "dt",
+                  "could not estimate a stable time step (check the moduli, drag and viscosity, or give dt)",
+                  self.dt_stable)
             dt = nice_dt(safety * self.dt_stable)
         check(dt > 0 and math.isfinite(dt), "dt", "time step must be finite and > 0", dt)
         self.dt = float(dt)
@@ -130,6 +137,7 @@ class Simulation:
         self.wall += time.perf_counter() - t_start
 
     def advance_to(self, t_target):
+        """Step to the step nearest ``t_target`` (``t`` says where the run is)."""
         n = round((t_target - self.t) / self.dt)
         check(n >= 0, "t", f"target time must not be before the current time {self.t}", t_target)
         self.advance(n)

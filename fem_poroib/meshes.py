@@ -16,6 +16,7 @@ Every mesh is checked before use: no degenerate triangle and one orientation for
 
 import contextlib
 import io
+import math
 from pathlib import Path
 
 import numpy as np
@@ -35,25 +36,55 @@ def geo_path(name):
 
 
 def from_geo(comm, path, parameters, gdim=2):
-    """Mesh a ``.geo`` file with gmsh on rank 0, its ``DefineConstant`` parameters set from ``parameters``."""
+    """Mesh a ``.geo`` file with gmsh on rank 0, its ``DefineConstant`` parameters set from ``parameters``.
+
+    Whatever goes wrong on rank 0 (a missing file, a gmsh error, a source with no physical group of
+    dimension ``gdim``) becomes one ParameterError raised on every rank.
+    """
     import gmsh
 
     path = Path(path)
-    if comm.rank == 0 and not path.is_file():
-        raise ParameterError("mesh", "gmsh source file not found", str(path))
     _start_gmsh(gmsh)
+    error = None
     if comm.rank == 0:
-        gmsh.clear()
-        for key, value in parameters.items():
-            gmsh.onelab.setNumber(f"Parameters/{key}", [float(value)])
-        gmsh.open(str(path))
-        gmsh.model.mesh.generate(gdim)
+        try:
+            _mesh_on_root(gmsh, path, parameters, gdim)
+        except ParameterError as exc:
+            error = exc
+        except Exception as exc:  # gmsh raises plain Exceptions with multi-line text
+            error = ParameterError("mesh", f"gmsh could not mesh it ({' '.join(str(exc).split())})", str(path))
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        if comm.rank == 0:
+            gmsh.clear()
+        raise error
     msh = compat.model_to_mesh(gmsh.model, comm, 0, gdim)
     if comm.rank == 0:
         gmsh.clear()
         gmsh.onelab.clear()
     check_mesh(msh)
     return msh
+
+
+def _mesh_on_root(gmsh, path, parameters, gdim):
+    if not path.is_file():
+        raise ParameterError("mesh", "gmsh source file not found", str(path))
+    gmsh.clear()
+    for key, value in parameters.items():
+        gmsh.onelab.setNumber(f"Parameters/{key}", [float(value)])
+    gmsh.open(str(path))
+    if not gmsh.model.getPhysicalGroups(gdim):
+        kind = {2: "Physical Surface", 3: "Physical Volume"}[gdim]
+        raise ParameterError("mesh", f"the source has no {kind} (a {gdim}-D network needs one)", str(path))
+    gmsh.model.mesh.generate(gdim)
+
+
+_MAX_NODES = 2e7
+
+
+def _check_size(volume, h, dim):
+    nodes = volume / h**dim
+    check(nodes <= _MAX_NODES, "h", f"mesh edge length too small: about {nodes:.2g} nodes (at most {_MAX_NODES:.0e})", h)
 
 
 def _start_gmsh(gmsh):
@@ -67,24 +98,28 @@ def _start_gmsh(gmsh):
 
 def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
     """The paper's disk network (Sec. 3): radius ``R`` centred at ``center``, target edge length ``h``."""
-    check(R > 0, "R", "disk radius must be > 0", R)
+    check(math.isfinite(R) and R > 0, "R", "disk radius must be finite and > 0", R)
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    _check_size(math.pi * R**2, h, 2)
     return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
 
 
 def capsule(comm=MPI.COMM_WORLD, length=300.0, width=100.0, center=(0.0, 0.0), h=9.37):
     """A capsule (rectangle with semicircular caps) network: the crawling cell of Sec. 4.2."""
-    check(width > 0, "width", "capsule width must be > 0", width)
-    check(length >= width, "length", f"capsule length must be >= its width {width}", length)
+    check(math.isfinite(width) and width > 0, "width", "capsule width must be finite and > 0", width)
+    check(math.isfinite(length) and length >= width, "length", f"capsule length must be finite and >= its width {width}",
+          length)
     check(h > 0 and h < width / 2, "h", f"mesh edge length must be in (0, width/2 = {width / 2})", h)
+    _check_size(length * width, h, 2)
     params = {"Lc": length, "Wc": width, "xc": center[0], "yc": center[1], "h": h}
     return from_geo(comm, geo_path("capsule"), params)
 
 
 def ball(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5, 0.5), h=1 / 16):
     """A ball network of radius ``R`` (the 3-D radial test), target edge length ``h``."""
-    check(R > 0, "R", "ball radius must be > 0", R)
+    check(math.isfinite(R) and R > 0, "R", "ball radius must be finite and > 0", R)
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    _check_size(4.19 * R**3, h, 3)
     params = {"R": R, "xc": center[0], "yc": center[1], "zc": center[2], "h": h}
     return from_geo(comm, geo_path("ball"), params, gdim=3)
 
@@ -133,6 +168,10 @@ def _read_meshio(path, gdim):
         raise ParameterError("mesh", f"file has no {_CELL_TYPE[gdim]} cells", str(path))
     cells = np.concatenate(blocks).astype(np.int64)
     x = np.asarray(m.points, dtype=np.float64)
+    if cells.min() < 0 or cells.max() >= len(x):
+        raise ParameterError("mesh", f"cells refer to points outside 0..{len(x) - 1}", str(path))
+    if not np.all(np.isfinite(x)):
+        raise ParameterError("mesh", "point coordinates must be finite", str(path))
     if x.shape[1] > gdim:
         if np.any(np.abs(x[:, gdim:]) > 0):
             raise ParameterError("mesh", f"points are not {gdim}-dimensional (nonzero z)", str(path))

@@ -23,6 +23,7 @@ import numpy as np
 from dolfinx import fem
 from dolfinx.io import XDMFFile
 
+from .errors import ParameterError
 from .io import save_bytes_atomic
 
 __all__ = ["NetworkXDMF", "GridVTK", "read_vti"]
@@ -38,10 +39,16 @@ class NetworkXDMF:
         self.name = name
         comm = network.comm
         self._partial = self.folder / f".{name}.partial"
+        error = None
         if comm.rank == 0:
-            shutil.rmtree(self._partial, ignore_errors=True)
-            self._partial.mkdir(parents=True)
-        comm.barrier()
+            try:
+                shutil.rmtree(self._partial, ignore_errors=True)
+                self._partial.mkdir(parents=True)
+            except OSError as exc:
+                error = ParameterError("output", f"cannot write there ({exc.strerror or exc})", str(self.folder))
+        error = comm.bcast(error, root=0)  # every rank raises, none waits for the others
+        if error is not None:
+            raise error
         self._file = XDMFFile(comm, str(self._partial / f"{name}.xdmf"), "w")
         self._file.write_mesh(network.mesh)
         self._density = fem.Function(network.V, name="force_density")

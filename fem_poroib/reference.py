@@ -43,7 +43,7 @@ from scipy import special
 from scipy.linalg import lapack
 from scipy.optimize import brentq
 
-from .errors import check  # raises errors.ParameterError naming the parameter
+from .errors import check, is_integer, is_real  # check raises a ParameterError naming the parameter
 
 __all__ = [
     "RadialProblem",
@@ -58,13 +58,6 @@ __all__ = [
 _R_TOLERANCE = 1e-2
 
 
-def _is_real(v):
-    return (isinstance(v, (int, float, np.integer, np.floating))
-            and not isinstance(v, bool) and bool(np.isfinite(v)))
-
-
-def _is_int(v):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True)
@@ -86,11 +79,13 @@ class RadialProblem:
     def __post_init__(self):
         for name in ("R", "mu_E", "xi", "a"):
             v = getattr(self, name)
-            check(_is_real(v) and v > 0, name, "must be a finite number > 0", v)
-        check(_is_real(self.lambda_E) and self.lambda_E >= 0,
+            check(is_real(v) and v > 0, name, "must be a finite number > 0", v)
+        check(is_real(self.lambda_E) and self.lambda_E >= 0,
               "lambda_E", "must be a finite number >= 0", self.lambda_E)
-        check(_is_int(self.dim) and self.dim in (2, 3), "dim",
+        check(is_integer(self.dim) and self.dim in (2, 3), "dim",
               "must be 2 (disk) or 3 (ball)", self.dim)
+        rate = (2.0 * self.mu_E + self.lambda_E) / self.xi / self.R**2
+        check(np.isfinite(rate) and rate > 0, "xi", "(2 mu_E + lambda_E) / (xi R^2) must be a finite rate > 0", self.xi)
 
     @property
     def K(self):
@@ -167,8 +162,8 @@ class RadialFD:
         problem = RadialProblem() if problem is None else problem
         check(isinstance(problem, RadialProblem), "problem", "must be a RadialProblem",
               type(problem).__name__)
-        check(_is_int(n) and n >= 2, "n", "must be an integer >= 2", n)
-        check(_is_real(dt) and dt > 0, "dt", "must be a finite number > 0", dt)
+        check(is_integer(n) and n >= 2, "n", "must be an integer >= 2", n)
+        check(is_real(dt) and dt > 0, "dt", "must be a finite number > 0", dt)
         self.problem = problem
         self.n = int(n)
         self.dt = float(dt)
@@ -310,7 +305,7 @@ class RadialExact:
         problem = RadialProblem() if problem is None else problem
         check(isinstance(problem, RadialProblem), "problem", "must be a RadialProblem",
               type(problem).__name__)
-        check(_is_int(nmodes) and nmodes >= 1, "nmodes",
+        check(is_integer(nmodes) and nmodes >= 1, "nmodes",
               "must be an integer >= 1", nmodes)
         self.problem = problem
         self.nmodes = int(nmodes)
@@ -453,7 +448,7 @@ def normalized_errors(q_num, q_ref, dA, q_max, comm=None):
     e = np.asarray(q_num, dtype=float) - np.asarray(q_ref, dtype=float)
     check(e.ndim in (1, 2) and (e.shape[0] > 0 or comm is not None), "q_num",
           "must be an (M,) or (M, d) array matching q_ref", e.shape)
-    check(_is_real(q_max) and q_max > 0, "q_max", "must be a finite number > 0", q_max)
+    check(is_real(q_max) and q_max > 0, "q_max", "must be a finite number > 0", q_max)
     e2 = e**2 if e.ndim == 1 else np.einsum("ij,ij->i", e, e)
     if dA is None:
         w = np.ones_like(e2)

@@ -18,6 +18,7 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from . import compat
+from .meshes import signed_volumes
 
 __all__ = ["Network"]
 
@@ -52,7 +53,7 @@ class Network:
         self.dA_local = self._nodal_areas()  # owned and ghost nodes
         self.dA = self.dA_local[: self.n_owned]
         self.reference_volume = self.comm.allreduce(float(self.dA.sum()), op=MPI.SUM)
-        self._ref_det = _cell_dets(self.s_local, self.cells)
+        self._ref_det = signed_volumes(self.s_local, self.cells)
         self.global_ids_local = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)[node_of_dof]
         self.global_ids = self.global_ids_local[: self.n_owned]
 
@@ -84,9 +85,12 @@ class Network:
         self.q.x.scatter_forward()
 
     def min_jacobian(self):
-        """Smallest J = det A over the local cells (collective: the global minimum); NaN if any is NaN."""
+        """Smallest J = det A over the cells (collective: the global minimum); NaN if any rank has a NaN."""
         j = _min_det_ratio(self.s_local, self.q_local, self.cells, self._ref_det)
-        return self.comm.allreduce(j, op=MPI.MIN) if self.comm.size > 1 else j
+        if self.comm.size > 1:  # MPI's MIN may drop a NaN: reduce -inf for it, then map it back
+            j = self.comm.allreduce(-np.inf if j != j else j, op=MPI.MIN)
+            j = np.nan if j == -np.inf else j
+        return j
 
     # --- gathering ----------------------------------------------------------------------
     def gather(self, owned_array, root=0):
@@ -119,16 +123,12 @@ class Network:
         return {"edge_mean": mean, "edge_cv": np.sqrt(var) / mean, "min_angle_deg": angle}
 
 
-def _cell_dets(x, cells):
-    edges = x[cells[:, 1:]] - x[cells[:, :1]]
-    return np.linalg.det(edges)
-
-
 @numba.njit(cache=True)
 def _min_det_ratio(s, q, cells, ref_det):
     """min over cells of det(A) = det(current edges) / det(reference edges), P1 simplices, 2-D or 3-D."""
     jmin = np.inf
     d = s.shape[1]
+    e = np.empty((3, 3))
     for c in range(cells.shape[0]):
         i0 = cells[c, 0]
         if d == 2:
@@ -140,7 +140,6 @@ def _min_det_ratio(s, q, cells, ref_det):
             by = s[i2, 1] + q[i2, 1] - s[i0, 1] - q[i0, 1]
             det = ax * by - ay * bx
         else:
-            e = np.empty((3, 3))
             for k in range(3):
                 ik = cells[c, k + 1]
                 for m in range(3):

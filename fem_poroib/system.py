@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from mpi4py import MPI
 
-from .errors import check
+from .errors import ParameterError, check
 
 __all__ = ["FluidCoupling", "PoroelasticSystem", "PHASES"]
 
@@ -40,7 +40,7 @@ class FluidCoupling:
         from .transfer import Transfer
 
         grid = PeriodicGrid(N=N, dim=dim, L=L)
-        return cls(grid, StokesFFT(grid, mu, backend=fft), Transfer(grid, kernel, comm=comm))
+        return cls(grid, StokesFFT(grid, mu, backend=fft, comm=comm), Transfer(grid, kernel, comm=comm))
 
 
 class PoroelasticSystem:
@@ -52,6 +52,12 @@ class PoroelasticSystem:
         self.forces = list(forces)
         self.xi = float(xi)
         self.fluid = fluid
+        if fluid is not None:
+            tr = fluid.transfer
+            if tr.comm is None:
+                tr.comm = network.comm  # each rank spreads its own nodes: the grid must be summed
+            elif tr.comm.size != network.comm.size:
+                raise ParameterError("comm", "the fluid coupling and the network must share one communicator")
         d = network.dim
         n = network.n_owned
         self.force = np.zeros((n, d))  # nodal forces F̃ (owned)
@@ -116,23 +122,33 @@ class PoroelasticSystem:
         comm = self.network.comm
         return comm.allreduce(total, op=MPI.SUM), comm.allreduce(torque, op=MPI.SUM)
 
-    def spectral_radius(self, iterations=40):
+    def spectral_radius(self, iterations=200, rtol=1e-4, min_iterations=20):
         """Largest |eigenvalue| of the linearised map q ↦ dX/dt at the current state (collective).
 
-        Power iteration on central finite differences of :meth:`evaluate`; the start vector is a
-        fixed function of the reference coordinates, so every partition starts alike.  The
-        state is restored afterwards.  Used to choose a stable explicit time step.
+        Power iteration on central finite differences of :meth:`evaluate`, stopped when the
+        estimate changes by less than ``rtol`` between iterations (after ``min_iterations``); the
+        start vector is a fixed function of the reference coordinates, so every partition starts
+        alike, and the stopping test uses reduced (global) quantities, so every rank stops together.
+        The state is restored afterwards.  Used to choose a stable explicit time step.
         """
         net = self.network
-        comm = net.comm
         q0 = net.q_local.copy()
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow shows as lam = inf: the caller refuses it
+            lam = self._power_iteration(q0, iterations, rtol, min_iterations)
+        net.q_local[:] = q0
+        self.reset_timers()
+        return lam
+
+    def _power_iteration(self, q0, iterations, rtol, min_iterations):
+        net = self.network
+        comm = net.comm
         s = net.s
         v = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(net.dim)], axis=1)
         if net.dim == 3:
             v += np.sin(773.0 * s[:, 2])[:, None]
         scale = np.sqrt(net.reference_volume / max(net.n_global, 1))  # a typical edge length
         lam = 0.0
-        for _ in range(iterations):
+        for it in range(iterations):
             vmax = comm.allreduce(float(np.abs(v).max()) if v.size else 0.0, op=MPI.MAX)
             v /= vmax
             norm_v = np.sqrt(comm.allreduce(float(np.sum(v * v)), op=MPI.SUM))
@@ -143,10 +159,11 @@ class PoroelasticSystem:
             net.q_owned[:] = q0[: net.n_owned] - eps * v
             net.update_ghosts()
             Jv = (Vp - self.evaluate()) / (2 * eps)
+            previous = lam
             lam = np.sqrt(comm.allreduce(float(np.sum(Jv * Jv)), op=MPI.SUM)) / norm_v
             v = Jv
-        net.q_local[:] = q0
-        self.reset_timers()
+            if not np.isfinite(lam) or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
+                break
         return lam
 
     def reset_timers(self):

@@ -481,13 +481,22 @@ class Transfer:
     :meth:`spread` sums the replicated grid.
     """
 
+    @property
+    def comm(self):
+        """The communicator over which :meth:`spread` sums the replicated grid (None: no sum)."""
+        return self._comm
+
+    @comm.setter
+    def comm(self, comm):
+        self._comm = comm
+        self._comm_size = _comm_size(comm)
+
     def __init__(self, grid, kernel="peskin4", comm=None):
         if not isinstance(grid, PeriodicGrid):
             raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
         self.grid = grid
         self.kernel = get_kernel(kernel)
         self.comm = comm
-        self._comm_size = _comm_size(comm)
         d = grid.dim
         if self.kernel.width != (3 if self.kernel.kid == 1 else 4):      # what the compiled loops assume
             raise ParameterError("kernel", "width must be 3 for peskin3 (kid 1) and 4 otherwise",

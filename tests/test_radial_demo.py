@@ -74,6 +74,17 @@ def test_serial_and_parallel_runs_agree(tmp_path):
         (["--lambda-E", "-0.1"], "lambda_E"),
         (["--mesh", "no/such/file.msh"], "mesh"),
         (["--mesh", "README.md"], "mesh"),
+        (["--mesh", "meshes/ball.geo"], "mesh"),
+        (["--t-end", "inf"], "t-end"),
+        (["--t-end", "nan"], "t-end"),
+        (["--dt", "nan"], "dt"),
+        (["--dt", "1e-300"], "dt"),
+        (["--dt", "0.5", "--t-end", "0.1"], "dt"),
+        (["--mu", "inf"], "mu"),
+        (["--xi", "1e-300"], "dt"),
+        (["--N", "100000"], "N"),
+        (["--save", "/proc/no/r.npz"], "save"),
+        (["--output", "/proc/no"], "output"),
     ],
 )
 def test_bad_input(args, name):
@@ -81,6 +92,17 @@ def test_bad_input(args, name):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+@pytest.mark.parametrize("args, name", [(["--mesh", "no/such/file.geo"], "mesh"), (["--output", "/proc/no"], "output"),
+                                        (["--mesh", "meshes/ball.geo"], "mesh")])
+def test_bad_input_under_mpi_does_not_hang(args, name):
+    """An error found on rank 0 alone (gmsh, a file) reaches every rank: one line, exit 2, no hang."""
+    r = run(["--N", "16", *args], nproc=2, timeout=120)
+    assert r.returncode == 2
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1 and name in errors[0] and "Traceback" not in r.stderr
 
 
 def test_unstable_run_exit_code(tmp_path):

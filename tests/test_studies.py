@@ -41,7 +41,8 @@ def test_convergence_quick_decreases_and_energy_model_wins(quick):
         for r in rows:
             assert {"N", "h", "L2", "Linf", "wall_s"} <= set(r)
         assert rows[1]["L2"] < rows[0]["L2"] and rows[1]["Linf"] < rows[0]["Linf"]
-        assert res[model]["order"] > 0.5
+    # measured from N = 32 to 64: L2 orders 2.19 (neo-Hookean) and 1.80 (spring)
+    assert res["neo-hookean"]["order"] > 1.8 and res["spring"]["order"] > 1.4
     for e, s in zip(res["neo-hookean"]["rows"], res["spring"]["rows"]):
         assert e["L2"] < s["L2"] / 3 and e["Linf"] < s["Linf"] / 3
     for name in ("convergence.csv", "convergence.md", "error_vs_time.png", "error_vs_h.png", "error_vs_wall.png"):
@@ -53,13 +54,19 @@ def test_convergence_parallel_matches_serial(quick):
     for model in ("neo-hookean", "spring"):
         for a, b in zip(results[1][model]["rows"], results[2][model]["rows"]):
             assert b["ranks"] == 2
-            assert abs(a["L2"] - b["L2"]) <= 1e-8 * a["L2"] and abs(a["Linf"] - b["Linf"]) <= 1e-8 * a["Linf"]
+            assert abs(a["L2"] - b["L2"]) <= 1e-9 * a["L2"] and abs(a["Linf"] - b["Linf"]) <= 1e-9 * a["Linf"]
 
 
 def test_torque_short(tmp_path):
-    path = tmp_path / "t.json"
+    path, path2 = tmp_path / "t.json", tmp_path / "t2.json"
     run("torque.py", ["--N", "32", "--t-end", "0.02", "--out", str(tmp_path), "--json", str(path)])
+    run("torque.py", ["--N", "32", "--t-end", "0.02", "--out", str(tmp_path / "p"), "--json", str(path2)], nproc=2)
     res = json.loads(path.read_text())
+    par = json.loads(path2.read_text())
+    for model in ("linear", "neo-hookean"):  # the angular displacement is the same on 2 ranks
+        a, b = res[model]["runs"][0]["history"]["q_theta"], par[model]["runs"][0]["history"]["q_theta"]
+        assert max(abs(x - y) for x, y in zip(a, b)) <= 1e-9 * max(a)
+    assert abs(res["linear"]["max_torque"] - par["linear"]["max_torque"]) <= 1e-6 * res["linear"]["max_torque"]
     lin, nh = res["linear"], res["neo-hookean"]
     # neo-Hookean: rounding level; linear: measured 4.9e-9 (3.7e-5 of |F|R) at N = 32
     assert nh["runs"][0]["max_torque_relative"] < 1e-11

@@ -27,3 +27,14 @@ def test_ball_relaxes_like_the_spherical_reference():
     total, torque = system.net_force_and_torque()
     scale = np.abs(system.nodal_forces()).max()
     assert np.abs(total).max() < 1e-12 * scale and np.abs(torque).max() < 1e-12 * scale
+
+
+def test_negative_bulk_modulus_refused_in_3d():
+    """λ_E = −0.04 with μ_E = 0.05 is fine in 2-D (κ = μ + λ > 0) but not in 3-D (κ = 2μ/3 + λ < 0)."""
+    import pytest
+
+    from fem_poroib.errors import ParameterError
+
+    net = Network(meshes.ball(MPI.COMM_WORLD, h=0.15))
+    with pytest.raises(ParameterError, match="lambda_E: .*3-D"):
+        HyperelasticForce(net, neo_hookean(0.05, -0.04))
