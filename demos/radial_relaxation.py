@@ -60,9 +60,11 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
-          comm=MPI.COMM_WORLD, failure_path=None, fft="auto"):
+          comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
+          progress_every=0.0):
     problem = problem or RadialProblem()
-    check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N", f"grid size must be an even integer in [16, {MAX_N}]", N)
+    check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N",
+          f"grid size must be an even integer in [16, {MAX_N}]", N)
     if mesh is None:
         msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
     else:  # a mesh of the same disk from elsewhere (any file meshio reads, or a .geo)
@@ -73,13 +75,9 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
     fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm, fft=fft)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
-
-    def write_state(path, extra):
-        state = network_state(network, center=center, **extra)
-        if state is not None:
-            save_npz_atomic(path, **state)
-
-    sim = Simulation(system, dt=dt, failure_path=failure_path, writer=write_state)
+    meta = {"center": center, "N": N, "model": model, "kernel": kernel}
+    sim = Simulation(system, dt=dt, failure_path=failure_path, metadata=meta, checkpoint_path=checkpoint_path,
+                     checkpoint_every=checkpoint_every, progress_every=progress_every)
     return sim, problem
 
 
@@ -153,6 +151,13 @@ def main(argv=None):
                         help="network mesh of the same disk (any file meshio reads, or a .geo); default: gmsh, edge 1/N")
     parser.add_argument("--fft", choices=BACKENDS, default="auto", help="FFT library (auto: FFTW if pyfftw is installed)")
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
+    parser.add_argument("--checkpoint", default=None,
+                        help="checkpoint file (.npz; default: <save>.checkpoint.npz, or radial_relaxation.checkpoint.npz)")
+    parser.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
+                        help="simulated time between checkpoints (0: none; Ctrl-C always writes one)")
+    parser.add_argument("--restart", default=None, help="continue from this checkpoint")
+    parser.add_argument("--progress", type=float, default=0.0,
+                        help="wall seconds between progress lines (0: none)")
     parser.add_argument("--output", default=None,
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
@@ -169,15 +174,30 @@ def main(argv=None):
         check_writable(args.output, "output", comm, folder=True)
     say = print if comm.rank == 0 else (lambda *a, **k: None)
 
-    failure_path = args.save[:-4] + ".last_good.npz" if args.save else "radial_relaxation.last_good.npz"
+    stem = args.save[:-4] if args.save else "radial_relaxation"
+    failure_path = stem + ".last_good.npz"
+    checkpoint = args.checkpoint or stem + ".checkpoint.npz"
+    check(checkpoint.endswith(".npz"), "checkpoint", "checkpoint file name must end in .npz", checkpoint)
+    check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
+          "must be a finite simulated time >= 0", args.checkpoint_every)
+    check(math.isfinite(args.progress) and args.progress >= 0, "progress", "must be a finite number of seconds >= 0",
+          args.progress)
+    check_writable(checkpoint, "checkpoint", comm)
     t_setup = time.perf_counter()
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
-                         mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft)
+                         mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
+                         checkpoint_path=checkpoint, progress_every=args.progress)
+    if args.restart:
+        sim.restore(args.restart)
+        say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
+    if args.checkpoint_every:
+        sim.checkpoint_every = max(1, round(args.checkpoint_every / sim.dt))
+    sim.t_end = args.t_end
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network
-    times = [t for t in REPORT_TIMES if t < args.t_end - 1e-12] + [args.t_end]
+    times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
     steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation: N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {comm.size} rank(s)")
@@ -188,12 +208,13 @@ def main(argv=None):
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
     writers = open_outputs(sim, args.output) if args.output else ()
     history = []
-    for t in times:
-        sim.advance_to(t)
-        l2, linf = errors(sim, problem, reference, sim.t)
-        history.append((sim.t, l2, linf))
-        say(f"{sim.t:8.4f} {l2:11.3e} {linf:11.3e}")
-        write_outputs(sim, writers)
+    with sim.interruptible():
+        for t in times:
+            sim.advance_to(t)
+            l2, linf = errors(sim, problem, reference, sim.t)
+            history.append((sim.t, l2, linf))
+            say(f"{sim.t:8.4f} {l2:11.3e} {linf:11.3e}")
+            write_outputs(sim, writers)
     for w in writers[:1]:
         say(f"wrote {w.close()} and {args.output}/fluid.pvd")
     per_step = sim.wall / max(sim.step_count, 1)

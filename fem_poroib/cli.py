@@ -1,7 +1,8 @@
 """Command-line front ends: one-line errors, exit codes, and the ``fem-poroib`` command.
 
 Exit status: 0 success, 2 bad input (:class:`ParameterError`, bad option), 3 a run that went
-unstable (:class:`InstabilityError`).  Only rank 0 prints.
+unstable (:class:`InstabilityError`), 130 a run stopped by Ctrl-C after writing a checkpoint
+(:class:`Interrupted`).  Only rank 0 prints.
 """
 
 import argparse
@@ -11,7 +12,7 @@ import sys
 
 from mpi4py import MPI
 
-from .errors import InstabilityError, ParameterError, check
+from .errors import InstabilityError, Interrupted, ParameterError, check
 
 __all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable"]
 
@@ -82,6 +83,9 @@ def run_main(main, argv=None, prog=None):
     except InstabilityError as exc:
         _say(f"{prog}: error: {exc}")
         sys.exit(3)
+    except Interrupted as exc:
+        _say(f"{prog}: {exc}")
+        sys.exit(130)
     sys.exit(code or 0)
 
 

@@ -3,10 +3,11 @@
 A :class:`ParameterError` names the parameter, the allowed range and the value
 that was given, in one line; the command-line front ends turn it into exit
 status 2 with no traceback.  An :class:`InstabilityError` is raised by a run
-that went unstable; they turn it into exit status 3.
+that went unstable (exit status 3); :class:`Interrupted` by a run stopped with
+Ctrl-C after writing its checkpoint (exit status 130).
 """
 
-__all__ = ["ParameterError", "InstabilityError", "check", "is_real", "is_integer"]
+__all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer"]
 
 import numbers
 
@@ -31,6 +32,10 @@ class ParameterError(ValueError):
 
 class InstabilityError(RuntimeError):
     """A run that produced NaN/Inf or an inverted element; the message says where and why."""
+
+
+class Interrupted(RuntimeError):
+    """A run stopped by SIGINT after writing a checkpoint; the message says where."""
 
 
 def check(condition, name, allowed, value=None):

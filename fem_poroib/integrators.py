@@ -6,12 +6,19 @@ limit for a linear problem whose Jacobian has spectral radius ρ (used to pick a
 and a citation.  ``Simulation`` owns the clock, the stability checks and the failure report.
 """
 
+import contextlib
 import math
+import signal
+import threading
 import time
 
 import numpy as np
+from mpi4py import MPI
 
-from .errors import InstabilityError, ParameterError, check
+from .errors import InstabilityError, Interrupted, ParameterError, check, is_integer
+from .io import network_state, save_npz_atomic
+
+_INTERRUPT_CHECK = 10  # steps between the ranks' common look at the interrupt flag
 
 __all__ = ["Integrator", "FractionalStepEuler", "INTEGRATORS", "get_integrator", "nice_dt", "Simulation"]
 
@@ -76,21 +83,41 @@ def nice_dt(dt_max):
 
 
 class Simulation:
-    """Advance a system with an integrator, checking every step for NaN/Inf and inverted elements.
+    """Advance a system with an integrator: the clock, stability checks, checkpoints and interrupts.
 
-    On failure the state before the bad step is restored, written to ``failure_path`` (if given)
-    and an :class:`InstabilityError` names the step, the time, the likely cause and the
-    largest stable Δt estimated at the last good state.
+    Every step is checked for NaN/Inf and inverted elements.  On failure the state before the bad
+    step is restored and written to ``failure_path`` (a checkpoint, so a run can restart from it
+    with a smaller dt) and an :class:`InstabilityError` names the step, the time, the likely cause
+    and the largest stable Δt estimated at the last good state.
+
+    Checkpoints (``checkpoint(path)``, or every ``checkpoint_every`` steps to ``checkpoint_path``)
+    hold the whole state: the network displacement of every node (input-mesh order), the step,
+    the time, Δt and the integrator; :meth:`restore` continues from one exactly as if the run had
+    not stopped (explicit Euler carries no other state).  Files are written atomically, so a run
+    killed at any moment leaves the last checkpoint readable.  Inside ``with sim.interruptible():``
+    a SIGINT (Ctrl-C) makes every rank stop at the same step, write a checkpoint and raise
+    :class:`Interrupted`.
     """
 
-    def __init__(self, system, integrator="explicit-euler", dt=None, safety=0.5, failure_path=None, writer=None):
+    def __init__(self, system, integrator="explicit-euler", dt=None, safety=0.5, failure_path=None,
+                 metadata=None, checkpoint_path=None, checkpoint_every=0, progress_every=0.0):
         self.system = system
         self.integrator = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
         self.step_count = 0
         self.t0 = 0.0
         self.failure_path = failure_path
-        self.writer = writer  # callable(path, extra) that writes the gathered state (collective)
+        self.metadata = dict(metadata or {})  # written into every checkpoint
+        check(is_integer(checkpoint_every) and checkpoint_every >= 0, "checkpoint-every",
+              "must be a whole number of steps >= 0", checkpoint_every)
+        check(checkpoint_every == 0 or checkpoint_path is not None, "checkpoint",
+              "a checkpoint file is needed to checkpoint every few steps", checkpoint_path)
+        self.checkpoint_path = checkpoint_path
+        self.checkpoint_every = int(checkpoint_every)
+        self.progress_every = float(progress_every)
+        self.t_end = None  # for the progress line's time left
         self.wall = 0.0
+        self._interrupt = False
+        self._progress_mark = None  # (wall time, step) of the last progress line
         check(0 < safety <= 1, "safety", "fraction of the stable time step must be in (0, 1]", safety)
         jmin = system.network.min_jacobian()
         check(0.0 < jmin < math.inf, "initial state",
@@ -120,12 +147,16 @@ class Simulation:
     def estimate_stable_dt(self):
         return self.integrator.stability_limit(self.system.spectral_radius())
 
+    # --- stepping ---------------------------------------------------------------------------
     def advance(self, n_steps):
         """Take ``n_steps`` steps; the time spent is added to ``wall`` (the stepping loop alone)."""
         net = self.system.network
+        comm = net.comm
         prev = self._q_prev
         step = self.integrator.step
         t_start = time.perf_counter()
+        if self._progress_mark is None:
+            self._progress_mark = (t_start, self.step_count)
         for _ in range(int(n_steps)):
             prev[:] = net.q_local
             step(self.dt)
@@ -134,6 +165,21 @@ class Simulation:
             if not (0.0 < jmin < math.inf):
                 self.wall += time.perf_counter() - t_start
                 self._fail(jmin)
+            if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
+                self.checkpoint(self.checkpoint_path)
+            if self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm):
+                self.wall += time.perf_counter() - t_start
+                path = self.checkpoint_path or self.failure_path
+                if path is not None:
+                    self.checkpoint(path)
+                raise Interrupted(f"interrupted at step {self.step_count} (t = {self.t:.6g}); "
+                                  + (f"checkpoint written to {path}" if path else "no checkpoint file given"))
+            if self.progress_every:
+                now = time.perf_counter()
+                since, steps_then = self._progress_mark
+                if now - since >= self.progress_every:
+                    self._progress(now - since, self.step_count - steps_then)
+                    self._progress_mark = (now, self.step_count)
         self.wall += time.perf_counter() - t_start
 
     def advance_to(self, t_target):
@@ -142,6 +188,84 @@ class Simulation:
         check(n >= 0, "t", f"target time must not be before the current time {self.t}", t_target)
         self.advance(n)
 
+    def _progress(self, seconds, steps):
+        if self.system.network.comm.rank != 0 or steps <= 0:
+            return
+        rate = steps / seconds
+        line = f"t = {self.t:.6g}"
+        if self.t_end:
+            left = max(self.t_end - self.t, 0.0) / self.dt / rate
+            line += f" of {self.t_end:g} ({100 * self.t / self.t_end:.1f}%), {rate:.0f} steps/s, about {left:.0f} s left"
+        else:
+            line += f", {rate:.0f} steps/s"
+        print(line, flush=True)
+
+    # --- interrupts -------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def interruptible(self):
+        """Within this block SIGINT stops the run cleanly at the next common check (every few steps)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.getsignal(signal.SIGINT)
+
+        def handler(signum, frame):
+            self._interrupt = True
+
+        signal.signal(signal.SIGINT, handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+    def _interrupted(self, comm):
+        flag = self._interrupt
+        if comm.size > 1:  # every rank stops at the same step, or the collectives would hang
+            flag = comm.allreduce(flag, op=MPI.LOR)
+        return flag
+
+    # --- checkpoints ------------------------------------------------------------------------
+    def checkpoint(self, path, **extra):
+        """Write the whole state to ``path`` (.npz, atomically, from rank 0; collective)."""
+        net = self.system.network
+        state = network_state(net, t=self.t, t0=self.t0, steps=self.step_count, dt=self.dt,
+                              integrator=self.integrator.name, ids=net.gather(net.global_ids),
+                              **self.metadata, **extra)
+        if state is not None:
+            save_npz_atomic(path, **state)
+        return path
+
+    def restore(self, path):
+        """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks)."""
+        net = self.system.network
+        comm = net.comm
+        data, error = None, None
+        if comm.rank == 0:
+            try:
+                with np.load(path, allow_pickle=False) as f:
+                    data = {k: f[k] for k in ("ids", "s", "q", "steps", "t0", "dt", "integrator")}
+            except (OSError, ValueError, KeyError) as exc:
+                error = ParameterError("restart", f"not a readable checkpoint ({exc})", str(path))
+        data, error = comm.bcast((data, error), root=0)
+        if error is not None:
+            raise error
+        at = np.searchsorted(data["ids"], net.global_ids)
+        if (data["ids"].size != net.n_global or np.any(at >= data["ids"].size)
+                or not np.array_equal(data["ids"][np.minimum(at, data["ids"].size - 1)], net.global_ids)
+                or not np.array_equal(data["s"][at], net.s)):
+            raise ParameterError("restart", "the checkpoint is of another network (nodes or coordinates differ)",
+                                 str(path))
+        if str(data["integrator"]) != self.integrator.name:
+            raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
+                                 f"not {self.integrator.name}", str(path))
+        net.q_owned[:] = data["q"][at]
+        net.update_ghosts()
+        self.dt = float(data["dt"])
+        self.t0 = float(data["t0"])
+        self.step_count = int(data["steps"])
+        self._q_prev = net.q_local.copy()
+
+    # --- failure ----------------------------------------------------------------------------
     def _fail(self, jmin):
         net = self.system.network
         bad_step, bad_t = self.step_count, self.t
@@ -152,8 +276,8 @@ class Simulation:
         else:
             what = f"an element with J = det A = {jmin:.3g} <= 0 (inverted)"
         where = "not written (no output file given)"
-        if self.failure_path is not None and self.writer is not None:
-            self.writer(self.failure_path, {"t": self.t, "steps": self.step_count})
+        if self.failure_path is not None:
+            self.checkpoint(self.failure_path)
             where = str(self.failure_path)
         try:
             dt_est = f"{self.estimate_stable_dt():.3g}"

@@ -8,7 +8,6 @@ from fem_poroib import meshes
 from fem_poroib.errors import InstabilityError, ParameterError
 from fem_poroib.forces import HyperelasticForce, neo_hookean
 from fem_poroib.integrators import INTEGRATORS, Simulation, get_integrator, nice_dt
-from fem_poroib.io import network_state, save_npz_atomic
 from fem_poroib.structures import Network
 from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
@@ -72,13 +71,7 @@ def test_unstable_run_stops_with_message(tmp_path):
     system = build(fluid=True)
     net = system.network
     path = tmp_path / "last_good.npz"
-
-    def writer(p, extra):
-        state = network_state(net, **extra)
-        if state is not None:
-            save_npz_atomic(p, **state)
-
-    sim = Simulation(system, dt=1e-2, failure_path=path, writer=writer)
+    sim = Simulation(system, dt=1e-2, failure_path=path)
     with pytest.raises(InstabilityError) as info:
         sim.advance(10_000)
     msg = str(info.value)
@@ -88,3 +81,33 @@ def test_unstable_run_stops_with_message(tmp_path):
         assert np.all(np.isfinite(saved["q"]))
         assert int(saved["steps"]) == sim.step_count
     assert np.all(np.isfinite(net.q_owned))  # the last good state was restored
+
+
+def test_checkpoint_restart_is_identical(tmp_path):
+    """40 steps straight, or 25 + checkpoint + restart in a new Simulation + 15: the same state, bit for bit."""
+    system = build(fluid=True)
+    net = system.network
+    q0 = net.q_local.copy()
+    sim = Simulation(system, dt=2e-4)
+    sim.advance(40)
+    straight = net.q_local.copy()
+    net.q_local[:] = q0
+    sim = Simulation(system, dt=2e-4, checkpoint_path=tmp_path / "c.npz", checkpoint_every=25)
+    sim.advance(30)  # checkpoint at step 25, then 5 more steps that the restart forgets
+    net.q_local[:] = q0
+    again = Simulation(system, dt=1e-3)  # a different dt: the checkpoint's is used
+    again.restore(tmp_path / "c.npz")
+    assert again.step_count == 25 and again.dt == 2e-4
+    again.advance(15)
+    assert np.array_equal(net.q_local, straight)
+    assert abs(again.t - 40 * 2e-4) < 1e-15
+
+
+def test_restart_refuses_another_network(tmp_path):
+    system = build(fluid=False)
+    Simulation(system, dt=1e-4).checkpoint(tmp_path / "c.npz")
+    other = build(fluid=False, N=16)
+    with pytest.raises(ParameterError, match="restart: the checkpoint is of another network"):
+        Simulation(other, dt=1e-4).restore(tmp_path / "c.npz")
+    with pytest.raises(ParameterError, match="restart: not a readable checkpoint"):
+        Simulation(other, dt=1e-4).restore(tmp_path / "missing.npz")

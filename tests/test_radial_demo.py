@@ -111,3 +111,47 @@ def test_unstable_run_exit_code(tmp_path):
     assert r.returncode == 3, r.stderr
     assert "unstable at step" in r.stderr and "Traceback" not in r.stderr
     assert (tmp_path / "r.last_good.npz").exists() and not save.exists()
+
+
+@pytest.mark.parametrize("nproc", [1, 2])
+def test_restart_continues_identically(tmp_path, nproc):
+    """--checkpoint-every, then --restart from the middle: the same final displacement as one run."""
+    if nproc > 1 and shutil.which("mpirun") is None:
+        pytest.skip("needs mpirun")
+    whole, part = tmp_path / "whole.npz", tmp_path / "part.npz"
+    ck = tmp_path / "ck.npz"
+    args = ["--N", "32", "--dt", "5e-4"]
+    assert run([*args, "--t-end", "0.03", "--save", str(whole)], nproc).returncode == 0
+    r = run([*args, "--t-end", "0.02", "--checkpoint", str(ck), "--checkpoint-every", "0.01"], nproc)
+    assert r.returncode == 0, r.stderr
+    r = run([*args, "--t-end", "0.03", "--restart", str(ck), "--save", str(part)], nproc)
+    assert r.returncode == 0, r.stderr
+    assert "restarted from" in r.stdout
+    a, b = np.load(whole), np.load(part)
+    assert int(b["steps"]) == int(a["steps"]) == 60
+    if nproc == 1:
+        assert np.array_equal(a["q"], b["q"])  # bit for bit
+    else:  # the partition (and so the order of sums) may differ between two launches: rounding
+        assert np.abs(a["q"] - b["q"]).max() <= 1e-12 * np.abs(a["q"]).max()
+
+
+def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
+    import signal
+    import time
+
+    ck = tmp_path / "ck.npz"
+    cmd = [sys.executable, str(DEMO), "--N", "64", "--dt", "1e-5", "--t-end", "10", "--checkpoint", str(ck)]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    deadline = time.time() + 120
+    while time.time() < deadline:  # wait until it is stepping (the header line is printed)
+        line = p.stdout.readline()
+        if "L2/qmax" in line:
+            break
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "interrupted at step" in err and "Traceback" not in err
+    saved = np.load(ck)
+    assert int(saved["steps"]) > 0 and np.all(np.isfinite(saved["q"]))
