@@ -39,7 +39,7 @@ from . import compat, meshes
 from .errors import ParameterError, check, is_real
 
 __all__ = ["Material", "neo_hookean", "linear_elastic", "MATERIALS", "get_material", "EnergyForce",
-           "HyperelasticForce", "SpringForce", "ELASTICITY_MODELS", "elastic_force"]
+           "HyperelasticForce", "SpringForce", "ELASTICITY_MODELS", "elastic_force", "CurveTension", "Links"]
 
 
 @dataclass(frozen=True)
@@ -253,3 +253,123 @@ def elastic_force(model, network, mu_E, lambda_E):
     if model not in MATERIALS:
         raise ParameterError("model", f"must be one of {', '.join(ELASTICITY_MODELS)}", model)
     return HyperelasticForce(network, get_material(model, mu_E=mu_E, lambda_E=lambda_E))
+
+
+class CurveTension:
+    """Elastic tension of a closed :class:`~fem_poroib.structures.Curve` (eqs. 51–52).
+
+    On segment i of reference length Δs_i and current length ℓ_i, the stretch is λ_i = ℓ_i/Δs_i
+    (the discrete |∂X/∂s|) and the energy
+
+        E = Σ_i Δs_i [γ λ_i + k/2 (λ_i − 1)²]
+
+    gives the tension T_i = ∂(E_i/Δs_i)/∂λ_i = γ + k(λ_i − 1) of eq. (52) and the nodal forces
+    F̃_k = −∂E/∂X_k = T_k τ_k − T_{k−1} τ_{k−1} (τ the unit tangents): the difference form of
+    ∂(T τ)/∂s ds (eq. 51), second-order accurate for a smooth curve with uniform Δs.
+    """
+
+    def __init__(self, curve, gamma, k):
+        check(is_real(gamma) and gamma >= 0, "gamma", "resting tension must be finite and >= 0", gamma)
+        check(is_real(k) and k >= 0, "k", "stiffness must be finite and >= 0", k)
+        self.curve = curve
+        self.gamma = float(gamma)
+        self.k = float(k)
+
+    def _segments(self):
+        X = self.curve.X
+        e = np.roll(X, -1, axis=0) - X
+        length = np.linalg.norm(e, axis=1)
+        return e, length
+
+    def tension(self):
+        _, length = self._segments()
+        return self.gamma + self.k * (length / self.curve.seg0 - 1.0)
+
+    def energy(self):
+        _, length = self._segments()
+        lam = length / self.curve.seg0
+        return float(np.sum(self.curve.seg0 * (self.gamma * lam + 0.5 * self.k * (lam - 1.0) ** 2)))
+
+    def compute(self):
+        """Nodal forces (M, 2), the same on every rank."""
+        e, length = self._segments()
+        T = self.gamma + self.k * (length / self.curve.seg0 - 1.0)
+        Ttau = (T / length)[:, None] * e
+        return Ttau - np.roll(Ttau, 1, axis=0)
+
+
+class Links:
+    """Hookean links of zero rest length between points of two structures (eq. 53), balanced by eq. 60.
+
+    Link j joins point ``ia[j]`` of structure ``a`` to point ``ib[j]`` of ``b``.  ``k`` is the
+    stiffness of the force density on side a, F_a = k (X_b − X_a); the nodal force on a is
+    F̃_a = k w_a (X_b − X_a) (w_a the point's quadrature weight) and the one on b is −F̃_a, so the
+    two spread forces cancel exactly (eq. 60) whatever the two sides' weights: the density on b is
+    k (w_a/w_b) (X_a − X_b).
+
+    A side is a :class:`~fem_poroib.structures.Curve` (indices are curve points, held on every
+    rank) or a :class:`~fem_poroib.structures.Network` (indices are input-mesh node numbers).  With
+    a network side each rank handles the links whose network node it owns, and the curve side's
+    forces are summed over the ranks, so every rank holds the same curve forces (collective).
+    """
+
+    def __init__(self, a, ia, b, ib, k):
+        from .structures import Curve, Network
+
+        check(is_real(k) and k >= 0, "k", "link stiffness must be finite and >= 0", k)
+        ia, ib = np.asarray(ia, dtype=np.int64), np.asarray(ib, dtype=np.int64)
+        if ia.shape != ib.shape or ia.ndim != 1:
+            raise ParameterError("links", "the two index lists must have the same length", (ia.shape, ib.shape))
+        if isinstance(a, Network) and isinstance(b, Network):
+            raise ParameterError("links", "links between two networks are not supported", None)
+        self.a, self.b, self.k = a, b, float(k)
+        self.network = a if isinstance(a, Network) else b if isinstance(b, Network) else None
+        keep = np.ones(ia.size, dtype=bool)
+        self._local = {}
+        for side, idx in (("a", ia), ("b", ib)):
+            struct = a if side == "a" else b
+            if isinstance(struct, Network):  # input node numbers -> this rank's owned nodes
+                local = np.zeros(idx.size, dtype=np.int64)
+                mine = np.zeros(idx.size, dtype=bool)
+                if struct.n_owned:
+                    order = np.argsort(struct.global_ids)
+                    pos = np.minimum(np.searchsorted(struct.global_ids, idx, sorter=order), struct.n_owned - 1)
+                    local = order[pos]
+                    mine = struct.global_ids[local] == idx
+                found = struct.comm.allreduce(int(mine.sum()))
+                check(found == idx.size, "links", f"network node numbers must be in 0..{struct.n_global - 1}")
+                keep &= mine
+                self._local[side] = local
+            elif isinstance(struct, Curve):
+                check(bool(np.all((idx >= 0) & (idx < struct.n))), "links", f"curve point indices in 0..{struct.n - 1}")
+                self._local[side] = idx
+            else:
+                raise ParameterError("links", "sides must be curves or networks", type(struct).__name__)
+        self.n_links = ia.size
+        self._keep = keep
+        self.ia, self.ib = self._local["a"][keep], self._local["b"][keep]
+        wa = a.ds if isinstance(a, Curve) else a.dA
+        self._kw = self.k * wa[self.ia]
+
+    def _positions(self, struct):
+        return struct.X if hasattr(struct, "seg0") else struct.s + struct.q_owned
+
+    def compute(self):
+        """Nodal forces {structure: array}: (M, 2) for a curve (every rank), (n_owned, d) for a network."""
+        Xa, Xb = self._positions(self.a), self._positions(self.b)
+        Fa_links = self._kw[:, None] * (Xb[self.ib] - Xa[self.ia])
+        out = {}
+        for struct, idx, sign in ((self.a, self.ia, 1.0), (self.b, self.ib, -1.0)):
+            n = struct.n if hasattr(struct, "seg0") else struct.n_owned
+            F = np.zeros((n, 2))
+            np.add.at(F, idx, sign * Fa_links)
+            if self.network is not None and struct is not self.network and self.network.comm.size > 1:
+                F = self.network.comm.allreduce(F, op=MPI.SUM)  # curve forces from every rank's links
+            out[struct] = F
+        return out
+
+    def energy(self):
+        """Σ_links (k w_a / 2) |X_a − X_b|² (collective with a network side)."""
+        Xa, Xb = self._positions(self.a), self._positions(self.b)
+        e = 0.5 * float(np.sum(self._kw * np.sum((Xb[self.ib] - Xa[self.ia]) ** 2, axis=1)))
+        return self.network.comm.allreduce(e, op=MPI.SUM) if self.network is not None else e

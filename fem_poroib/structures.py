@@ -1,4 +1,4 @@
-"""Lagrangian structures: the poroelastic network as a P1 finite-element structure.
+"""Lagrangian structures: the poroelastic network (a P1 finite-element structure) and closed curves.
 
 The network occupies the reference domain Γ with material coordinate ``s``; its current
 position is ``X(s, t) = s + q(s, t)`` with ``q`` the displacement, a vector P1 function on
@@ -18,9 +18,10 @@ from dolfinx import fem
 from mpi4py import MPI
 
 from . import compat
+from .errors import ParameterError, check, is_integer, is_real
 from .meshes import signed_volumes
 
-__all__ = ["Network"]
+__all__ = ["Network", "Curve"]
 
 
 class Network:
@@ -153,3 +154,46 @@ def _min_det_ratio(s, q, cells, ref_det):
         if j < jmin:
             jmin = j
     return jmin
+
+
+class Curve:
+    """A closed curve of M points (the membrane and cortex of Sec. 4.1), in 2-D.
+
+    Point k sits at reference position ``s[k]``; segment k joins points k and k+1 (cyclically), of
+    reference length ``seg0[k]``, and the point's quadrature weight is half of its two segments,
+    ``ds[k] = (seg0[k-1] + seg0[k]) / 2`` (so Σ ds = the reference perimeter).  Curves are small:
+    every rank holds the whole curve and moves its copy identically (the Eulerian grid is
+    replicated); only rank 0 spreads its forces (``spreads``), so each point enters the grid once.
+    """
+
+    def __init__(self, X0, comm=MPI.COMM_WORLD, name="curve"):
+        X0 = np.array(X0, dtype=np.float64)
+        if X0.ndim != 2 or X0.shape[1] != 2 or X0.shape[0] < 3:
+            raise ParameterError(name, "curve points must be an (M, 2) array with M >= 3", X0.shape)
+        check(bool(np.all(np.isfinite(X0))), name, "curve points must be finite")
+        self.name = name
+        self.comm = comm
+        self.dim = 2
+        self.n = X0.shape[0]
+        self.s = X0.copy()
+        self.X = X0.copy()
+        self.seg0 = np.linalg.norm(np.roll(X0, -1, axis=0) - X0, axis=1)
+        check(bool(np.all(self.seg0 > 0)), name, "consecutive curve points must be distinct")
+        self.ds = (self.seg0 + np.roll(self.seg0, 1)) / 2
+        self.spreads = comm.rank == 0
+
+    @classmethod
+    def circle(cls, center, radius, M, comm=MPI.COMM_WORLD, name="curve"):
+        """M points equally spaced in the angle θ ∈ [−π, π) on a circle (θ_k = −π + 2πk/M)."""
+        check(is_real(radius) and radius > 0, "radius", "must be finite and > 0", radius)
+        check(is_integer(M) and M >= 3, "M", "a closed curve needs at least 3 points", M)
+        theta = -np.pi + 2 * np.pi * np.arange(M) / M
+        X0 = np.asarray(center, dtype=float) + radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        curve = cls(X0, comm, name)
+        curve.theta = theta
+        return curve
+
+    def enclosed_area(self):
+        """Area inside the current curve (shoelace formula; positive for counter-clockwise points)."""
+        x, y = self.X[:, 0], self.X[:, 1]
+        return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))

@@ -9,6 +9,7 @@ from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, Material, get_material, linear_elastic, neo_hookean
 from fem_poroib.structures import Network
 from fem_poroib.system import PoroelasticSystem
+from fdcheck import max_force_error
 
 MU, LAM = 0.05, 0.07
 
@@ -39,18 +40,8 @@ def test_forces_are_minus_energy_gradient(network, material):
     force = HyperelasticForce(network, material)
     deform(network)
     F = force.compute().copy()
-    eps = 1e-6
-    rng = np.random.default_rng(1)
-    errs = []
-    for k in rng.choice(network.n_owned, 12, replace=False):
-        for c in range(2):
-            network.q_local[k, c] += eps
-            Ep = force.energy()
-            network.q_local[k, c] -= 2 * eps
-            Em = force.energy()
-            network.q_local[k, c] += eps
-            errs.append(abs(-(Ep - Em) / (2 * eps) - F[k, c]))
-    assert max(errs) < 1e-7 * np.abs(F).max()
+    nodes = np.random.default_rng(1).choice(network.n_owned, 12, replace=False)
+    assert max_force_error(force.energy, network.q_local, F, nodes) < 1e-7
 
 
 def closed_form_neo_hookean(s, X, cells, mu, lam):
@@ -124,13 +115,7 @@ def test_user_energy(network):
     deform(network)
     F = force.compute().copy()
     if network.comm.size == 1:
-        k, eps = 5, 1e-6
-        network.q_local[k, 0] += eps
-        Ep = force.energy()
-        network.q_local[k, 0] -= 2 * eps
-        Em = force.energy()
-        network.q_local[k, 0] += eps
-        assert abs(-(Ep - Em) / (2 * eps) - F[k, 0]) < 1e-7 * np.abs(F).max()
+        assert max_force_error(force.energy, network.q_local, F, [5, 40, 77]) < 1e-7
 
 
 def test_user_energy_of_A_alone(network):
@@ -146,13 +131,7 @@ def test_user_energy_of_A_alone(network):
     deform(network)
     F = force.compute().copy()
     if network.comm.size == 1:
-        k, eps = 17, 1e-6
-        network.q_local[k, 1] += eps
-        Ep = force.energy()
-        network.q_local[k, 1] -= 2 * eps
-        Em = force.energy()
-        network.q_local[k, 1] += eps
-        assert abs(-(Ep - Em) / (2 * eps) - F[k, 1]) < 1e-7 * np.abs(F).max()
+        assert max_force_error(force.energy, network.q_local, F, [17, 51, 90]) < 1e-7
 
 
 def test_bad_moduli():

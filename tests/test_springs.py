@@ -8,6 +8,7 @@ from fem_poroib import meshes
 from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, SpringForce, linear_elastic, neo_hookean
 from fem_poroib.structures import Network
+from fdcheck import max_force_error
 
 LAM = 0.05
 
@@ -55,17 +56,8 @@ def test_forces_are_finite_differences_of_link_energy(network):
     wobble(network)
     F = spring.compute().copy()
     table = link_table(network)
-    eps = 1e-7
-    worst = 0.0
-    for i in np.random.default_rng(2).choice(network.n_owned, 15, replace=False):
-        for c in range(2):
-            network.q_local[i, c] += eps
-            Ep = link_energy(network, *table)
-            network.q_local[i, c] -= 2 * eps
-            Em = link_energy(network, *table)
-            network.q_local[i, c] += eps
-            worst = max(worst, abs(-(Ep - Em) / (2 * eps) - F[i, c]))
-    assert worst < 1e-7 * np.abs(F).max()
+    nodes = np.random.default_rng(2).choice(network.n_owned, 15, replace=False)
+    assert max_force_error(lambda: link_energy(network, *table), network.q_local, F, nodes, eps=1e-7) < 1e-7
 
 
 def test_eq26_link_force(network):
