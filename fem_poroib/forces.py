@@ -124,6 +124,7 @@ class EnergyForce:
 
     def __init__(self, network, energy_ufl):
         self.network = network
+        self.acts_on = network
         self.energy_ufl = energy_ufl
         q = network.q
         self.force_form = compat.form(-ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V)))
@@ -272,6 +273,7 @@ class CurveTension:
         check(is_real(gamma) and gamma >= 0, "gamma", "resting tension must be finite and >= 0", gamma)
         check(is_real(k) and k >= 0, "k", "stiffness must be finite and >= 0", k)
         self.curve = curve
+        self.acts_on = curve
         self.gamma = float(gamma)
         self.k = float(k)
 

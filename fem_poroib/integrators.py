@@ -1,7 +1,7 @@
 """Time integrators for the poroelastic system, in a registry, and the run loop.
 
-An integrator advances the network displacement by one step of size Δt using only the
-system's ``evaluate()`` (the network velocity dX/dt of eq. 17).  Each carries its stability
+An integrator advances every structure by one step of size Δt using only the system's
+``velocities()`` (dX/dt of eqs. 17, 54, 55) and ``apply()``.  Each carries its stability
 limit for a linear problem whose Jacobian has spectral radius ρ (used to pick a default Δt)
 and a citation.  ``Simulation`` owns the clock, the stability checks and the failure report.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .errors import InstabilityError, Interrupted, ParameterError, check, is_integer
-from .io import network_state, save_npz_atomic
+from .io import save_npz_atomic
 
 _INTERRUPT_CHECK = 10  # steps between the ranks' common look at the interrupt flag
 
@@ -48,13 +48,7 @@ class FractionalStepEuler(Integrator):
         return 2.0 / rho
 
     def step(self, dt):
-        system = self.system
-        net = system.network
-        V = system.evaluate()
-        t0 = time.perf_counter()
-        net.q_owned += dt * V
-        net.update_ghosts()
-        system.timers["update"] += time.perf_counter() - t0
+        self.system.apply(dt, self.system.velocities())
 
 
 INTEGRATORS = {cls.name: cls for cls in (FractionalStepEuler,)}
@@ -91,7 +85,8 @@ class Simulation:
     and the largest stable Δt estimated at the last good state.
 
     Checkpoints (``checkpoint(path)``, or every ``checkpoint_every`` steps to ``checkpoint_path``)
-    hold the whole state: the network displacement of every node (input-mesh order), the step,
+    hold the whole state: every structure's positions (a network's displacement of every node, in
+    input-mesh order; a curve's points), the step,
     the time, Δt and the integrator; :meth:`restore` continues from one exactly as if the run had
     not stopped (explicit Euler carries no other state).  Files are written atomically, so a run
     killed at any moment leaves the last checkpoint readable.  Inside ``with sim.interruptible():``
@@ -119,9 +114,8 @@ class Simulation:
         self._interrupt = False
         self._progress_mark = None  # (wall time, step) of the last progress line
         check(0 < safety <= 1, "safety", "fraction of the stable time step must be in (0, 1]", safety)
-        jmin = system.network.min_jacobian()
-        check(0.0 < jmin < math.inf, "initial state",
-              "the network must start with finite positions and no inverted element (min det A > 0)", jmin)
+        problem = system.state_check()
+        check(problem is None, "initial state", "structures must start finite, with no inverted element", problem)
         self.dt_stable = None
         if dt is None:
             self.dt_stable = self.estimate_stable_dt()
@@ -131,13 +125,13 @@ class Simulation:
             dt = nice_dt(safety * self.dt_stable)
         check(dt > 0 and math.isfinite(dt), "dt", "time step must be finite and > 0", dt)
         self.dt = float(dt)
-        self._q_prev = system.network.q_local.copy()
+        self._prev = system.copy_state()
         self.warm_up()
 
     def warm_up(self):
         """Compile and touch every kernel of a step once, outside the timed loop; the state is unchanged."""
-        self.system.evaluate()
-        self.system.network.min_jacobian()
+        self.system.velocities()
+        self.system.state_check()
         self.system.reset_timers()
 
     @property
@@ -150,21 +144,22 @@ class Simulation:
     # --- stepping ---------------------------------------------------------------------------
     def advance(self, n_steps):
         """Take ``n_steps`` steps; the time spent is added to ``wall`` (the stepping loop alone)."""
-        net = self.system.network
-        comm = net.comm
-        prev = self._q_prev
+        system = self.system
+        comm = system.comm
+        prev = self._prev
         step = self.integrator.step
         t_start = time.perf_counter()
         if self._progress_mark is None:
             self._progress_mark = (t_start, self.step_count)
         for _ in range(int(n_steps)):
-            prev[:] = net.q_local
+            for saved, b in zip(prev, system.bodies):
+                saved[:] = b.structure.local_state
             step(self.dt)
             self.step_count += 1
-            jmin = net.min_jacobian()
-            if not (0.0 < jmin < math.inf):
+            problem = system.state_check()
+            if problem is not None:
                 self.wall += time.perf_counter() - t_start
-                self._fail(jmin)
+                self._fail(problem)
             if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
                 self.checkpoint(self.checkpoint_path)
             if self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm):
@@ -189,7 +184,7 @@ class Simulation:
         self.advance(n)
 
     def _progress(self, seconds, steps):
-        if self.system.network.comm.rank != 0 or steps <= 0:
+        if self.system.comm.rank != 0 or steps <= 0:
             return
         rate = steps / seconds
         line = f"t = {self.t:.6g}"
@@ -227,54 +222,43 @@ class Simulation:
     # --- checkpoints ------------------------------------------------------------------------
     def checkpoint(self, path, **extra):
         """Write the whole state to ``path`` (.npz, atomically, from rank 0; collective)."""
-        net = self.system.network
-        state = network_state(net, t=self.t, t0=self.t0, steps=self.step_count, dt=self.dt,
-                              integrator=self.integrator.name, ids=net.gather(net.global_ids),
-                              **self.metadata, **extra)
+        state = self.system.gather_state()
         if state is not None:
+            state.update(t=self.t, t0=self.t0, steps=self.step_count, dt=self.dt, integrator=self.integrator.name,
+                         **self.metadata, **extra)
             save_npz_atomic(path, **state)
         return path
 
     def restore(self, path):
         """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks)."""
-        net = self.system.network
-        comm = net.comm
+        comm = self.system.comm
         data, error = None, None
         if comm.rank == 0:
             try:
                 with np.load(path, allow_pickle=False) as f:
-                    data = {k: f[k] for k in ("ids", "s", "q", "steps", "t0", "dt", "integrator")}
+                    data = {k: f[k] for k in f.files}
+                for key in ("steps", "t0", "dt", "integrator"):
+                    if key not in data:
+                        raise KeyError(key)
             except (OSError, ValueError, KeyError) as exc:
-                error = ParameterError("restart", f"not a readable checkpoint ({exc})", str(path))
+                error = ParameterError("restart", f"not a readable checkpoint ({type(exc).__name__}: {exc})", str(path))
         data, error = comm.bcast((data, error), root=0)
         if error is not None:
             raise error
-        at = np.searchsorted(data["ids"], net.global_ids)
-        if (data["ids"].size != net.n_global or np.any(at >= data["ids"].size)
-                or not np.array_equal(data["ids"][np.minimum(at, data["ids"].size - 1)], net.global_ids)
-                or not np.array_equal(data["s"][at], net.s)):
-            raise ParameterError("restart", "the checkpoint is of another network (nodes or coordinates differ)",
-                                 str(path))
         if str(data["integrator"]) != self.integrator.name:
             raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
                                  f"not {self.integrator.name}", str(path))
-        net.q_owned[:] = data["q"][at]
-        net.update_ghosts()
+        self.system.restore_state(data)
         self.dt = float(data["dt"])
         self.t0 = float(data["t0"])
         self.step_count = int(data["steps"])
-        self._q_prev = net.q_local.copy()
+        self._prev = self.system.copy_state()
 
     # --- failure ----------------------------------------------------------------------------
-    def _fail(self, jmin):
-        net = self.system.network
+    def _fail(self, what):
         bad_step, bad_t = self.step_count, self.t
-        net.q_local[:] = self._q_prev
+        self.system.set_state(self._prev)
         self.step_count -= 1
-        if jmin != jmin:
-            what = "NaN/Inf in the network positions"
-        else:
-            what = f"an element with J = det A = {jmin:.3g} <= 0 (inverted)"
         where = "not written (no output file given)"
         if self.failure_path is not None:
             self.checkpoint(self.failure_path)

@@ -68,6 +68,59 @@ class Network:
         work.x.scatter_forward()
         return np.ascontiguousarray(work.x.array[: self.n_local * self.dim : self.dim])
 
+    # --- what the immersed system asks of every structure ---------------------------------
+    spreads = True  # every owned node is spread once, by its owner
+    counts_in_norms = True
+
+    @property
+    def weights(self):
+        """Quadrature weight of each owned node: its area dA (eq. 33)."""
+        return self.dA
+
+    @property
+    def owned_state(self):
+        """The state this rank updates: the owned nodes' displacement (a view)."""
+        return self.q_owned
+
+    @property
+    def local_state(self):
+        """The whole local state, ghosts included (a view): what a step changes."""
+        return self.q_local
+
+    def sync(self):
+        self.update_ghosts()
+
+    @property
+    def spacing(self):
+        """A typical node spacing: (reference volume / nodes)^(1/d)."""
+        return (self.reference_volume / max(self.n_global, 1)) ** (1.0 / self.dim)
+
+    def gather_state(self):
+        """Reference coordinates, displacement, areas and input ids of every node, on rank 0 (collective)."""
+        s, q, dA, ids = (self.gather(a) for a in (self.s, self.q_owned, self.dA, self.global_ids))
+        return None if s is None else {"s": s, "q": q, "dA": dA, "ids": ids}
+
+    def restore_state(self, data, name="network"):
+        """Set the displacement from gathered arrays (input-ordered, any partition; collective)."""
+        ids, s_all, q_all = data["ids"], data["s"], data["q"]
+        at = np.searchsorted(ids, self.global_ids)
+        inside = at < ids.size
+        if (ids.size != self.n_global or not np.all(inside)
+                or not np.array_equal(ids[np.minimum(at, ids.size - 1)], self.global_ids)
+                or not np.array_equal(s_all[at], self.s)):
+            raise ParameterError("restart", f"the checkpoint's {name} is another network (nodes or coordinates differ)")
+        self.q_owned[:] = q_all[at]
+        self.update_ghosts()
+
+    def state_check(self):
+        """None if the state is usable, else what is wrong (collective)."""
+        j = self.min_jacobian()
+        if j != j:
+            return "NaN/Inf in the network positions"
+        if not j > 0:
+            return f"a network element with J = det A = {j:.3g} <= 0 (inverted)"
+        return None
+
     @property
     def X(self):
         """Current positions of the owned nodes, (n_owned, d) (a new array)."""
@@ -180,7 +233,42 @@ class Curve:
         self.seg0 = np.linalg.norm(np.roll(X0, -1, axis=0) - X0, axis=1)
         check(bool(np.all(self.seg0 > 0)), name, "consecutive curve points must be distinct")
         self.ds = (self.seg0 + np.roll(self.seg0, 1)) / 2
-        self.spreads = comm.rank == 0
+        self.spreads = comm.rank == 0  # one copy enters the grid
+        self.counts_in_norms = comm.rank == 0
+        self.n_owned = self.n  # every rank moves its copy
+
+    # --- what the immersed system asks of every structure ---------------------------------
+    @property
+    def weights(self):
+        return self.ds
+
+    @property
+    def owned_state(self):
+        return self.X
+
+    local_state = owned_state
+
+    def sync(self):
+        pass
+
+    @property
+    def spacing(self):
+        return float(np.mean(self.ds))
+
+    def gather_state(self):
+        return {"s": self.s, "X": self.X} if self.comm.rank == 0 else None
+
+    def restore_state(self, data, name=None):
+        if "X" not in data or data["X"].shape != self.X.shape or not np.array_equal(data["s"], self.s):
+            raise ParameterError("restart", f"the checkpoint has no curve {name or self.name!r} of this shape")
+        self.X[:] = data["X"]
+
+    def positions_into(self, out):
+        out[:] = self.X
+        return out
+
+    def state_check(self):
+        return None if np.all(np.isfinite(self.X)) else f"NaN/Inf in the positions of curve {self.name!r}"
 
     @classmethod
     def circle(cls, center, radius, M, comm=MPI.COMM_WORLD, name="curve"):

@@ -1,16 +1,30 @@
-"""The poroelastic system: network forces, fluid coupling, and the network velocity.
+"""The immersed system: structures, the forces on them, the fluid, and every structure's velocity.
 
-Given the current network configuration X^n, the network velocity of eq. (17) is
+Each structure (a :class:`~fem_poroib.structures.Network` or a closed
+:class:`~fem_poroib.structures.Curve`) is a :class:`Body` that moves either through the fluid
+with a drag coefficient ζ,
 
-    dX/dt = F/ξ + S* u,   μ Δu − ∇p + S F = 0,  ∇·u = 0        (eqs. 17, 38)
+    dX/dt = F/ζ + S* u                                       (eqs. 17, 55, 62, 63)
 
-where ``F = F̃/dA`` is the elastic force density and ``S F`` is computed as the spread of
-the nodal forces F̃ (eq. 10 with the quadrature weights dA folded in).  The system is built
-from what a run contains: without a fluid no grid, transfer or Stokes solver exists and the
-network relaxes through a stationary medium (dX/dt = F/ξ).
+or with the fluid, as a classical immersed boundary (ζ = None),
 
-Phase timings (``timers``) are accumulated on every evaluation; they cost a few
-``perf_counter`` calls per step.
+    dX/dt = S* u                                             (eqs. 54, 61)
+
+where F = F̃/w is the force density (F̃ the nodal force, w the point's quadrature weight: the
+area dA of a network node, the arclength ds of a curve point).  Because every drag balances the
+forces on its structure, the fluid sees the spread of all nodal forces (eqs. 37–38, 46, 50, 56):
+
+    μ Δu − ∇p + Σ_structures S F = 0,   ∇·u = 0,
+
+and ``S F`` is computed as the spread of the nodal forces F̃.  The system is built from what a
+run contains: without a fluid no grid, transfer or Stokes solver exists (and every body must
+have a drag); each force term is evaluated only if listed.
+
+Under MPI the grid is replicated: each rank spreads its owned network nodes (curves only from
+rank 0) and the grids are summed; every rank interpolates at its owned nodes and at every curve
+point, so each rank's copy of a curve moves identically.
+
+Phase timings (``timers``) are accumulated on every evaluation.
 """
 
 import time
@@ -19,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 from mpi4py import MPI
 
-from .errors import ParameterError, check
+from .errors import ParameterError, check, is_real
 
-__all__ = ["FluidCoupling", "PoroelasticSystem", "PHASES"]
+__all__ = ["Body", "FluidCoupling", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
 
 PHASES = ("force", "spread", "stokes", "interpolate", "update")
 
@@ -43,124 +57,237 @@ class FluidCoupling:
         return cls(grid, StokesFFT(grid, mu, backend=fft, comm=comm), Transfer(grid, kernel, comm=comm))
 
 
-class PoroelasticSystem:
-    """Network + forces (+ fluid): evaluates the network velocity dX/dt at the current state."""
+@dataclass
+class Body:
+    """A structure and how it moves: through the fluid with drag ``drag`` (ζ or ξ), or with it (None)."""
 
-    def __init__(self, network, forces, xi, fluid=None):
-        check(xi > 0, "xi", "network drag coefficient must be > 0", xi)
-        self.network = network
+    structure: object
+    drag: float = None
+    name: str = None
+
+    def __post_init__(self):
+        check(self.drag is None or (is_real(self.drag) and self.drag > 0), "drag",
+              "drag coefficient must be finite and > 0 (or None: moves with the fluid)", self.drag)
+        self.name = self.name or getattr(self.structure, "name", None) or "network"
+
+
+class ImmersedSystem:
+    """Bodies + force terms (+ fluid): evaluates every body's velocity at the current state.
+
+    A force term has ``compute()`` returning the nodal forces on one structure (its ``acts_on``) or
+    a dict {structure: nodal forces} (links between two structures).
+    """
+
+    def __init__(self, bodies, forces, fluid=None, comm=None):
+        self.bodies = list(bodies)
+        if not self.bodies:
+            raise ParameterError("bodies", "a system needs at least one structure", None)
+        names = [b.name for b in self.bodies]
+        if len(set(names)) != len(names):
+            raise ParameterError("bodies", "structure names must be distinct", names)
         self.forces = list(forces)
-        self.xi = float(xi)
         self.fluid = fluid
-        if fluid is not None:
+        self.comm = comm or self.bodies[0].structure.comm
+        if fluid is None:
+            for b in self.bodies:
+                check(b.drag is not None, b.name, "without a fluid every structure needs a drag coefficient", None)
+        else:
             tr = fluid.transfer
             if tr.comm is None:
-                tr.comm = network.comm  # each rank spreads its own nodes: the grid must be summed
-            elif tr.comm.size != network.comm.size:
-                raise ParameterError("comm", "the fluid coupling and the network must share one communicator")
-        d = network.dim
-        n = network.n_owned
-        self.force = np.zeros((n, d))  # nodal forces F̃ (owned)
-        self.velocity = np.zeros((n, d))
-        self._X = np.zeros((n, d))
-        self._inv_xi_dA = (1.0 / (self.xi * network.dA))[:, None]
-        self.u_grid = None  # last Eulerian velocity
+                tr.comm = self.comm  # each rank spreads its own points: the grid must be summed
+            elif tr.comm.size != self.comm.size:
+                raise ParameterError("comm", "the fluid coupling and the structures must share one communicator")
+        self._index = {id(b.structure): i for i, b in enumerate(self.bodies)}
+        for term in self.forces:
+            target = getattr(term, "acts_on", None)
+            if target is not None and id(target) not in self._index:
+                raise ParameterError("forces", f"a {type(term).__name__} acts on a structure the system does not have")
+        d = self.bodies[0].structure.dim
+        sizes = [b.structure.n_owned for b in self.bodies]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        total = int(self._offsets[-1])
+        self._F = np.zeros((total, d))  # nodal forces of every body, stacked
+        self._V = np.zeros((total, d))
+        self._X = np.zeros((total, d))
+        self._Fspread = np.zeros((total, d))
+        self.force = [self._F[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
+        self.velocity = [self._V[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
+        inv = []
+        for b in self.bodies:
+            w = np.asarray(b.structure.weights, dtype=float)
+            inv.append((1.0 / (b.drag * w))[:, None] if b.drag is not None else None)
+        self._inv_drag_w = inv
+        self._spreads = [bool(b.structure.spreads) for b in self.bodies]
+        self.u_grid = None  # the last Eulerian velocity
         self.timers = dict.fromkeys(PHASES, 0.0)
         self.evaluations = 0
 
-    def nodal_forces(self):
-        """Total nodal force F̃ on the owned nodes (sum over the force terms)."""
-        if len(self.forces) == 1:
-            return self.forces[0].compute()  # the term's own buffer: no copy
-        F = self.force
-        F[:] = 0.0
-        for term in self.forces:
-            F += term.compute()
-        return F
+    def body(self, name):
+        for b in self.bodies:
+            if b.name == name:
+                return b
+        raise ParameterError("structure", f"no structure named {name!r}; the scene has {[b.name for b in self.bodies]}")
 
-    def evaluate(self):
-        """dX/dt at the current network state, (n_owned, d); valid until the next call."""
+    # --- forces and velocities --------------------------------------------------------------
+    def body_forces(self):
+        """The total nodal force F̃ on every body (a list of arrays, views into one buffer)."""
+        self._F[:] = 0.0
+        for term in self.forces:
+            result = term.compute()
+            if isinstance(result, dict):
+                for struct, F in result.items():
+                    self.force[self._index[id(struct)]] += F
+            else:
+                self.force[self._index[id(term.acts_on)]] += result
+        return self.force
+
+    def velocities(self):
+        """dX/dt of every body at the current state (a list of arrays; valid until the next call)."""
         t = self.timers
         t0 = time.perf_counter()
-        Ft = self.nodal_forces()
-        V = self.velocity
-        np.multiply(Ft, self._inv_xi_dA, out=V)  # F/ξ with the density F = F̃/dA
+        forces = self.body_forces()
+        for F, V, inv in zip(forces, self.velocity, self._inv_drag_w):
+            if inv is None:
+                V[:] = 0.0
+            else:
+                np.multiply(F, inv, out=V)  # F/ζ with the density F = F̃/w
         t1 = time.perf_counter()
         t["force"] += t1 - t0
         if self.fluid is not None:
             tr = self.fluid.transfer
-            tr.set_points(self.network.positions_into(self._X))
-            f = tr.spread(Ft)  # the nodal force F̃ is spread, so Σ f h^d = Σ F̃
+            tr.set_points(self._positions())
+            f = tr.spread(self._spread_forces())  # nodal forces F̃: Σ f h^d = Σ F̃
             t2 = time.perf_counter()
             self.u_grid = self.fluid.stokes.solve(f)
             t3 = time.perf_counter()
-            V += tr.interpolate(self.u_grid)
+            self._V += tr.interpolate(self.u_grid)
             t4 = time.perf_counter()
             t["spread"] += t2 - t1
             t["stokes"] += t3 - t2
             t["interpolate"] += t4 - t3
         self.evaluations += 1
-        return V
+        return self.velocity
+
+    def _positions(self):
+        for b, (a, e) in zip(self.bodies, zip(self._offsets[:-1], self._offsets[1:])):
+            b.structure.positions_into(self._X[a:e])
+        return self._X
+
+    def _spread_forces(self):
+        if all(self._spreads):
+            return self._F
+        for spreads, (a, e) in zip(self._spreads, zip(self._offsets[:-1], self._offsets[1:])):
+            self._Fspread[a:e] = self._F[a:e] if spreads else 0.0
+        return self._Fspread
+
+    def apply(self, dt, velocities):
+        """X ← X + Δt V for every body (the integrators' update)."""
+        t0 = time.perf_counter()
+        for b, V in zip(self.bodies, velocities):
+            state = b.structure.owned_state  # a view: updated in place
+            state += dt * V
+            b.structure.sync()
+        self.timers["update"] += time.perf_counter() - t0
 
     def pressure(self):
-        """Eulerian velocity and pressure for the current state (computes the pressure on request only)."""
+        """Eulerian velocity and pressure for the current state (the pressure is computed on request only)."""
         if self.fluid is None:
             return None, None
+        self.body_forces()
         tr = self.fluid.transfer
-        tr.set_points(self.network.positions_into(self._X))
-        return self.fluid.stokes.solve(tr.spread(self.nodal_forces()), pressure=True)
+        tr.set_points(self._positions())
+        return self.fluid.stokes.solve(tr.spread(self._spread_forces()), pressure=True)
 
-    def net_force_and_torque(self):
-        """Σ F̃_k and Σ X_k × F̃_k over all nodes (collective; 2-D torque is a scalar)."""
-        F = self.nodal_forces()
-        X = self.network.positions_into(self._X)
-        total = F.sum(axis=0)
-        if self.network.dim == 2:
-            torque = np.array([np.sum(X[:, 0] * F[:, 1] - X[:, 1] * F[:, 0])])
-        else:
-            torque = np.cross(X, F).sum(axis=0)
-        comm = self.network.comm
-        return comm.allreduce(total, op=MPI.SUM), comm.allreduce(torque, op=MPI.SUM)
+    # --- state ----------------------------------------------------------------------------
+    def copy_state(self):
+        return [b.structure.local_state.copy() for b in self.bodies]
 
+    def set_state(self, saved):
+        for b, arr in zip(self.bodies, saved):
+            b.structure.local_state[:] = arr
+
+    def state_check(self):
+        """None if every structure is usable, else what is wrong (collective)."""
+        for b in self.bodies:
+            problem = b.structure.state_check()
+            if problem is not None:
+                return problem
+        return None
+
+    def gather_state(self):
+        """Every body's state for a checkpoint, gathered on rank 0 (None elsewhere; collective).
+
+        A network body called "network" keeps the keys of the demos' ``--save`` files (``s``, ``q``,
+        ``dA``, ``ids``); any other body's arrays are prefixed with its name and ``__``.
+        """
+        state = {}
+        for b in self.bodies:
+            part = b.structure.gather_state()
+            if part is None:
+                continue
+            prefix = "" if b.name == "network" else f"{b.name}__"
+            state.update({prefix + k: v for k, v in part.items()})
+        return state if self.comm.rank == 0 else None
+
+    def restore_state(self, data):
+        """Set every body's state from a gathered checkpoint dict (on every rank; collective)."""
+        for b in self.bodies:
+            prefix = "" if b.name == "network" else f"{b.name}__"
+            b.structure.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, b.name)
+
+    # --- stability ------------------------------------------------------------------------
     def spectral_radius(self, iterations=200, rtol=1e-4, min_iterations=20):
-        """Largest |eigenvalue| of the linearised map q ↦ dX/dt at the current state (collective).
+        """Largest |eigenvalue| of the linearised map (positions ↦ velocities) at the current state.
 
-        Power iteration on central finite differences of :meth:`evaluate`, stopped when the
+        Power iteration on central finite differences of :meth:`velocities`, stopped when the
         estimate changes by less than ``rtol`` between iterations (after ``min_iterations``); the
         start vector is a fixed function of the reference coordinates, so every partition starts
-        alike, and the stopping test uses reduced (global) quantities, so every rank stops together.
-        The state is restored afterwards.  Used to choose a stable explicit time step.
+        alike, and the stopping test uses reduced (global) quantities, so every rank stops together
+        (collective).  The state is restored afterwards.  Used to choose a stable explicit time step.
         """
-        net = self.network
-        q0 = net.q_local.copy()
+        saved = self.copy_state()
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow shows as lam = inf: the caller refuses it
-            lam = self._power_iteration(q0, iterations, rtol, min_iterations)
-        net.q_local[:] = q0
+            lam = self._power_iteration(iterations, rtol, min_iterations)
+        self.set_state(saved)
+        for b in self.bodies:
+            b.structure.sync()
         self.reset_timers()
         return lam
 
-    def _power_iteration(self, q0, iterations, rtol, min_iterations):
-        net = self.network
-        comm = net.comm
-        s = net.s
-        v = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(net.dim)], axis=1)
-        if net.dim == 3:
-            v += np.sin(773.0 * s[:, 2])[:, None]
-        scale = np.sqrt(net.reference_volume / max(net.n_global, 1))  # a typical edge length
+    def _power_iteration(self, iterations, rtol, min_iterations):
+        comm = self.comm
+        counted = [bool(b.structure.counts_in_norms) for b in self.bodies]
+        owned0 = [b.structure.owned_state.copy() for b in self.bodies]
+        v = []
+        for b in self.bodies:
+            s = b.structure.s[: b.structure.n_owned]
+            vb = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(s.shape[1])], axis=1)
+            if s.shape[1] == 3:
+                vb += np.sin(773.0 * s[:, 2])[:, None]
+            v.append(vb)
+        scale = min(b.structure.spacing for b in self.bodies)  # the finest typical point spacing
+
+        def reduce_sum(arrays):
+            return comm.allreduce(sum(float(np.sum(a * a)) for a, c in zip(arrays, counted) if c), op=MPI.SUM)
+
+        def set_positions(sign, eps):
+            for b, q0, vb in zip(self.bodies, owned0, v):
+                b.structure.owned_state[:] = q0 + sign * eps * vb
+                b.structure.sync()
+
         lam = 0.0
         for it in range(iterations):
-            vmax = comm.allreduce(float(np.abs(v).max()) if v.size else 0.0, op=MPI.MAX)
-            v /= vmax
-            norm_v = np.sqrt(comm.allreduce(float(np.sum(v * v)), op=MPI.SUM))
+            vmax = max((float(np.abs(vb).max()) for vb in v if vb.size), default=0.0)
+            vmax = comm.allreduce(vmax, op=MPI.MAX)
+            v = [vb / vmax for vb in v]
+            norm_v = np.sqrt(reduce_sum(v))
             eps = 1e-7 * scale
-            net.q_owned[:] = q0[: net.n_owned] + eps * v
-            net.update_ghosts()
-            Vp = self.evaluate().copy()
-            net.q_owned[:] = q0[: net.n_owned] - eps * v
-            net.update_ghosts()
-            Jv = (Vp - self.evaluate()) / (2 * eps)
+            set_positions(+1.0, eps)
+            Vp = [x.copy() for x in self.velocities()]
+            set_positions(-1.0, eps)
+            Jv = [(a - b) / (2 * eps) for a, b in zip(Vp, self.velocities())]
             previous = lam
-            lam = np.sqrt(comm.allreduce(float(np.sum(Jv * Jv)), op=MPI.SUM)) / norm_v
+            lam = np.sqrt(reduce_sum(Jv)) / norm_v
             v = Jv
             if not np.isfinite(lam) or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
                 break
@@ -169,3 +296,33 @@ class PoroelasticSystem:
     def reset_timers(self):
         self.timers = dict.fromkeys(PHASES, 0.0)
         self.evaluations = 0
+
+
+class PoroelasticSystem(ImmersedSystem):
+    """One poroelastic network with drag ξ (+ fluid): the paper's Sec. 2–3 system, dX/dt = F/ξ + S* u."""
+
+    def __init__(self, network, forces, xi, fluid=None):
+        check(is_real(xi) and xi > 0, "xi", "network drag coefficient must be finite and > 0", xi)
+        super().__init__([Body(network, xi, "network")], forces, fluid, comm=network.comm)
+        self.network = network
+        self.xi = float(xi)
+
+    def nodal_forces(self):
+        """Total nodal force F̃ on the owned nodes."""
+        return self.body_forces()[0]
+
+    def evaluate(self):
+        """dX/dt of the owned network nodes, (n_owned, d); valid until the next call."""
+        return self.velocities()[0]
+
+    def net_force_and_torque(self):
+        """Σ F̃_k and Σ X_k × F̃_k over all nodes (collective; 2-D torque is a scalar)."""
+        F = self.nodal_forces()
+        X = self.network.positions_into(np.empty_like(F))
+        total = F.sum(axis=0)
+        if self.network.dim == 2:
+            torque = np.array([np.sum(X[:, 0] * F[:, 1] - X[:, 1] * F[:, 0])])
+        else:
+            torque = np.cross(X, F).sum(axis=0)
+        comm = self.network.comm
+        return comm.allreduce(total, op=MPI.SUM), comm.allreduce(torque, op=MPI.SUM)

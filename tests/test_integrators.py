@@ -107,7 +107,7 @@ def test_restart_refuses_another_network(tmp_path):
     system = build(fluid=False)
     Simulation(system, dt=1e-4).checkpoint(tmp_path / "c.npz")
     other = build(fluid=False, N=16)
-    with pytest.raises(ParameterError, match="restart: the checkpoint is of another network"):
+    with pytest.raises(ParameterError, match="restart: the checkpoint.s network is another network"):
         Simulation(other, dt=1e-4).restore(tmp_path / "c.npz")
     with pytest.raises(ParameterError, match="restart: not a readable checkpoint"):
         Simulation(other, dt=1e-4).restore(tmp_path / "missing.npz")
