@@ -144,6 +144,59 @@ def _mesh(args):
     return 0
 
 
+def _check(args):
+    from .scene import build, describe, load_scene
+
+    scene = load_scene(args.scene)
+    comm = MPI.COMM_WORLD
+    if comm.rank == 0:
+        print(f"{args.scene}: scene {scene.name!r} is valid; t_end = {scene.time.t_end:g}, dt = {scene.time.dt}")
+    if args.build:
+        for line in describe(build(scene, comm)):
+            if comm.rank == 0:
+                print("  " + line)
+    return 0
+
+
+def _run(args):
+    import math
+
+    from .integrators import Simulation
+    from .scene import build, describe, load_scene
+
+    comm = MPI.COMM_WORLD
+    scene = load_scene(args.scene)
+    t_end = scene.time.t_end if args.t_end is None else args.t_end
+    check(math.isfinite(t_end) and t_end > 0, "t-end", "final time must be finite and > 0", t_end)
+    check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
+          "must be a finite simulated time >= 0", args.checkpoint_every)
+    checkpoint = args.checkpoint or str(__import__("pathlib").Path(args.scene).with_suffix(".checkpoint.npz"))
+    check(checkpoint.endswith(".npz"), "checkpoint", "checkpoint file name must end in .npz", checkpoint)
+    check_writable(checkpoint, "checkpoint", comm)
+    built = build(scene, comm)
+    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    for line in describe(built):
+        say(line)
+    sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint, progress_every=args.progress,
+                     failure_path=checkpoint[:-4] + ".last_good.npz")
+    if args.restart:
+        sim.restore(args.restart)
+        say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")
+    if args.checkpoint_every:
+        sim.checkpoint_every = max(1, round(args.checkpoint_every / sim.dt))
+    sim.t_end = t_end
+    say(f"dt = {sim.dt:.3g}, {round((t_end - sim.t) / sim.dt)} steps to t = {t_end:g}")
+    with sim.interruptible():
+        sim.advance_to(t_end)
+    sim.checkpoint(checkpoint)
+    timers = built.system.timers
+    per = {k: 1e3 * v / max(built.system.evaluations, 1) for k, v in timers.items()}
+    say(f"done: t = {sim.t:.6g}, {sim.step_count} steps, {sim.wall:.2f} s in the stepping loop "
+        f"({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); ms per step: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in per.items()) + f"; final state in {checkpoint}")
+    return 0
+
+
 def main(argv=None):
     quiet_logging()
     parser = ArgumentParser(prog="fem-poroib", description="poroelastic immersed boundary method")
@@ -162,8 +215,20 @@ def main(argv=None):
     mesh.add_argument("--length", type=float, default=300.0, help="capsule length")
     mesh.add_argument("--width", type=float, default=100.0, help="capsule width")
     mesh.add_argument("--output", default=None, help="write the mesh to this .xdmf file")
+    chk = sub.add_parser("check", help="validate a scene file without running it")
+    chk.add_argument("scene")
+    chk.add_argument("--build", action="store_true", help="also build it and list what it contains")
+    run = sub.add_parser("run", help="run a scene file")
+    run.add_argument("scene")
+    run.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (default: the scene's)")
+    run.add_argument("--checkpoint", default=None, help="checkpoint file (default: SCENE.checkpoint.npz)")
+    run.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
+                     help="simulated time between checkpoints (0: only at the end and on Ctrl-C)")
+    run.add_argument("--restart", default=None, help="continue from this checkpoint")
+    run.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     args = parser.parse_args(argv)
-    return {"info": _info, "reference": _reference, "mesh": _mesh}[args.command](args)
+    commands = {"info": _info, "reference": _reference, "mesh": _mesh, "check": _check, "run": _run}
+    return commands[args.command](args)
 
 
 def entry_point():

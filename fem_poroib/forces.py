@@ -363,8 +363,8 @@ class Links:
         out = {}
         for struct, idx, sign in ((self.a, self.ia, 1.0), (self.b, self.ib, -1.0)):
             n = struct.n if hasattr(struct, "seg0") else struct.n_owned
-            F = np.zeros((n, 2))
-            np.add.at(F, idx, sign * Fa_links)
+            # sum the links of each point (np.add.at is an order of magnitude slower than bincount)
+            F = np.stack([np.bincount(idx, weights=sign * Fa_links[:, c], minlength=n) for c in range(2)], axis=1)
             if self.network is not None and struct is not self.network and self.network.comm.size > 1:
                 F = self.network.comm.allreduce(F, op=MPI.SUM)  # curve forces from every rank's links
             out[struct] = F

@@ -23,9 +23,9 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .errors import ParameterError, check
+from .errors import ParameterError, check, is_integer
 
-__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
+__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
 
@@ -102,6 +102,21 @@ def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
     _check_size(math.pi * R**2, h, 2)
     return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
+
+
+def cell(comm=MPI.COMM_WORLD, R=9.99, center=(15.0, 15.0), boundary_points=267, h=None):
+    """A disk network with exactly ``boundary_points`` equally spaced boundary nodes (Sec. 4.1).
+
+    ``h`` (interior edge length) defaults to the boundary spacing 2πR / boundary_points.
+    """
+    check(math.isfinite(R) and R > 0, "R", "cell radius must be finite and > 0", R)
+    check(is_integer(boundary_points) and boundary_points >= 8, "boundary_points", "must be an integer >= 8",
+          boundary_points)
+    h = 2 * math.pi * R / boundary_points if h is None else h
+    check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    _check_size(math.pi * R**2, h, 2)
+    params = {"R": R, "xc": center[0], "yc": center[1], "nb": boundary_points, "h": h}
+    return from_geo(comm, geo_path("cell"), params)
 
 
 def capsule(comm=MPI.COMM_WORLD, length=300.0, width=100.0, center=(0.0, 0.0), h=9.37):

@@ -1,0 +1,187 @@
+# # The blebbing cell: viscous against poroelastic cytoplasm
+#
+# Strychalski, Copos, Lewis & Guy (2015), Sec. 4.1, Table 1.  A cell of radius 10 µm: an
+# elastic membrane that moves with the cytosol (eq. 54), an elastic cortex under tension
+# dragged through it (eqs. 49–50, 55), and Hookean links between the two (eq. 53).  At t = 0
+# the links on the sector |θ| < 11π/160 are cut; cortical tension no longer holds the membrane
+# there, the pressure drops locally and cytosol flows into a bleb.  In the poroelastic model a
+# spring network (the cytoskeleton, eqs. 57–63) fills the cortex and is tied to it.
+#
+# The scenes are data: `demos/bleb_viscous.toml` and `demos/bleb_poroelastic.toml`; this script
+# loads one, builds exactly what it lists, and records
+#
+# * the pressure jump across the membrane, p_in − p_out (p_in: mean pressure within 5 µm of the
+#   centre, p_out: mean beyond 13 µm), over time;
+# * the front-minus-rear pressure difference p(c + 7 µm x̂) − p(c − 7 µm x̂), normalised by its
+#   largest magnitude over the run (Fig. 8), and the time of its peak;
+# * the bleb height (largest distance of the membrane from the centre within |θ| < π/4, minus
+#   its initial radius) and the area the membrane encloses (conserved by an IB membrane);
+# * snapshots of the membrane, the cortex and the pressure (Fig. 7).
+#
+#     python3 demos/bleb.py --model poroelastic [--t-end 20] [--json out/bleb.json] [--out out/bleb]
+
+# +
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from fem_poroib.cli import ArgumentParser, check_writable, quiet_logging, run_main
+from fem_poroib.errors import check
+from fem_poroib.integrators import Simulation
+from fem_poroib.io import save_json_atomic
+from fem_poroib.scene import build, load_scene
+
+HERE = Path(__file__).resolve().parent
+SCENES = {"viscous": HERE / "bleb_viscous.toml", "poroelastic": HERE / "bleb_poroelastic.toml"}
+PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
+# -
+
+# ## Measurements
+
+
+# +
+class Recorder:
+    """Pressure jump, front-rear pressure difference, bleb height and membrane area over time."""
+
+    def __init__(self, built):
+        self.built = built
+        system = built.system
+        grid = system.fluid.grid
+        self.membrane = built.structures["membrane"]
+        self.center = self.membrane.center_ref.copy()
+        x = grid.coordinates(mesh=True)
+        r = np.hypot(x[0] - self.center[0], x[1] - self.center[1])
+        r0 = float(np.linalg.norm(self.membrane.s[0] - self.center))
+        self.inside, self.outside = r < 0.5 * r0, r > 1.3 * r0
+        self.r0 = r0
+        self.front_sector = np.abs(self.membrane.theta) < math.pi / 4
+        from fem_poroib.transfer import Transfer
+
+        self.probe = Transfer(grid, system.fluid.transfer.kernel)
+        self.probe.set_points(np.array([self.center + [PROBE, 0.0], self.center - [PROBE, 0.0]]))
+        self.area0 = self.membrane.enclosed_area()
+        self.rows = []
+
+    def sample(self, t):
+        _, p = self.built.system.pressure()
+        jump = float(p[self.inside].mean() - p[self.outside].mean())
+        front, rear = self.probe.interpolate(np.stack([p, p]))[:, 0]
+        rel = self.membrane.X - self.center
+        height = float(np.hypot(rel[self.front_sector, 0], rel[self.front_sector, 1]).max() - self.r0)
+        area = self.membrane.enclosed_area()
+        self.rows.append((t, jump, float(front - rear), height, 100 * (area - self.area0) / self.area0))
+        return p
+
+    def summary(self):
+        t, jump, drop, height, area = (np.array(c) for c in zip(*self.rows))
+        peak = int(np.argmax(np.abs(drop)))
+        return {
+            "pressure_jump_initial": float(jump[0]), "pressure_jump_final": float(jump[-1]),
+            "pressure_jump_drop_percent": float(100 * (jump[0] - jump[-1]) / jump[0]),
+            "peak_delay_s": float(t[peak]), "pressure_drop_peak": float(drop[peak]),
+            "bleb_height_um": float(height[-1]), "area_change_percent": float(area[-1]),
+            "max_abs_area_change_percent": float(np.abs(area).max()),
+            "history": {"t": t.tolist(), "pressure_jump": jump.tolist(), "pressure_drop": drop.tolist(),
+                        "pressure_drop_normalized": (drop / np.abs(drop).max()).tolist() if np.abs(drop).max() > 0
+                        else drop.tolist(), "bleb_height_um": height.tolist(), "area_change_percent": area.tolist()},
+        }
+
+
+# -
+
+# ## Figures (rank 0)
+
+
+# +
+def plot(built, recorder, p, out, model):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = built.system.fluid.grid
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    im = ax[0].imshow(p.T, origin="lower", extent=(0, grid.L, 0, grid.L), cmap="coolwarm")
+    for name, style in (("membrane", "k-"), ("cortex", "g--")):
+        X = built.structures[name].X
+        ax[0].plot(np.append(X[:, 0], X[0, 0]), np.append(X[:, 1], X[0, 1]), style, lw=1, label=name)
+    c = recorder.center
+    ax[0].plot([c[0] + PROBE, c[0] - PROBE], [c[1], c[1]], "ko", ms=4)
+    fig.colorbar(im, ax=ax[0], label="pressure (pN/µm²)")
+    ax[0].set(title=f"{model}: t = {recorder.rows[-1][0]:.3g} s (cf. Fig. 7)", xlabel="µm", ylabel="µm")
+    ax[0].legend(fontsize=8, loc="upper left")
+    s = recorder.summary()["history"]
+    ax[1].plot(s["t"], s["pressure_drop_normalized"])
+    ax[1].set(xlabel="t (s)", ylabel="(p_front − p_rear) / max", title="pressure drop across the cell (cf. Fig. 8)")
+    fig.tight_layout()
+    fig.savefig(out / f"bleb_{model}.png", dpi=110)
+    plt.close(fig)
+
+
+# -
+
+# ## Running it
+
+
+# +
+def main(argv=None):
+    quiet_logging()
+    parser = ArgumentParser(prog="bleb.py", description="the blebbing cell of Sec. 4.1")
+    parser.add_argument("--model", choices=sorted(SCENES), default="poroelastic")
+    parser.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (s; default: the scene's)")
+    parser.add_argument("--dt", type=float, default=None, help="time step (s; default: the scene's)")
+    parser.add_argument("--sample", type=float, default=0.05, help="time between measurements (s)")
+    parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
+    parser.add_argument("--out", default="out/bleb", help="folder for the figure and the JSON summary")
+    parser.add_argument("--json", default=None, help="also write the summary to this JSON file")
+    args = parser.parse_args(argv)
+    scene = load_scene(SCENES[args.model])
+    t_end = scene.time.t_end if args.t_end is None else args.t_end
+    dt = scene.time.dt if args.dt is None else args.dt
+    check(math.isfinite(t_end) and t_end > 0, "t-end", "final time must be finite and > 0", t_end)
+    check(dt is None or (math.isfinite(dt) and 0 < dt <= t_end), "dt", "must be finite, > 0 and <= t-end", dt)
+    check(math.isfinite(args.sample) and 0 < args.sample <= t_end, "sample", "must be in (0, t-end]", args.sample)
+    comm = MPI.COMM_WORLD
+    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    out = Path(args.out)
+    check_writable(out, "out", comm, folder=True)
+    if args.json:
+        check_writable(args.json, "json", comm)
+    built = build(scene, comm)
+    sim = Simulation(built.system, dt=dt, progress_every=args.progress,
+                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"))
+    sim.t_end = t_end
+    names = ", ".join(f"{b.name} ({b.structure.n_owned if hasattr(b.structure, 'seg0') else b.structure.n_global})"
+                      for b in built.system.bodies)
+    say(f"{scene.name}: {names}; dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
+    recorder = Recorder(built)
+    p = recorder.sample(0.0)
+    n_samples = max(1, round(t_end / args.sample))
+    wall0 = time.perf_counter()
+    with sim.interruptible():
+        for i in range(1, n_samples + 1):
+            sim.advance_to(i * t_end / n_samples)
+            p = recorder.sample(sim.t)
+    summary = recorder.summary()
+    summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
+                   measured_wall_s=time.perf_counter() - wall0)
+    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
+        f"pressure jump {summary['pressure_jump_initial']:.4g} -> {summary['pressure_jump_final']:.4g} "
+        f"({summary['pressure_jump_drop_percent']:.1f}% drop), pressure-drop peak at t = {summary['peak_delay_s']:.3g} s, "
+        f"bleb height {summary['bleb_height_um']:.3g} µm, membrane area change {summary['area_change_percent']:.3f}%")
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        save_json_atomic(out / f"bleb_{args.model}.json", summary)
+        if args.json:
+            save_json_atomic(args.json, summary)
+        plot(built, recorder, p, out, args.model)
+        print(f"wrote {out}/bleb_{args.model}.json and .png")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
+# -

@@ -1,0 +1,413 @@
+"""Scenes: what a run contains, as data; the solver is built from it.
+
+A :class:`Scene` lists the Lagrangian structures (networks and closed curves), how each moves
+(with the fluid, or through it with a drag coefficient), the forces on them (a network's
+elasticity, a curve's tension, attachment links between two structures) and whether there is a
+fluid.  :func:`build` creates only what the scene lists: no grid or Stokes solver without a
+fluid, no finite-element assembly without a network, no link search without links.
+
+Scenes load from TOML (:func:`load_scene`); unknown keys, missing or out-of-range values and
+references to undefined structures are refused with a :class:`ParameterError` that names the key
+and its line in the file::
+
+    name = "viscous bleb"
+    [fluid]
+    N = 64
+    L = 30.0          # box side (µm)
+    mu = 1.0          # viscosity (pN s / µm²)
+    [curves.membrane]
+    center = [15.0, 15.0]
+    radius = 10.0
+    points = 267
+    motion = "fluid"  # or a drag coefficient (a number)
+    tension = { gamma = 40.0, k = 4.0 }
+    [[links]]
+    a = "cortex"
+    b = "membrane"
+    k = 2502.5
+    pairing = "index"            # same-size curves: point i to point i; or "nearest"
+    remove_sector = 0.2160       # half-angle (rad) around θ = 0 whose links are cut at t = 0
+    [time]
+    t_end = 20.0
+    dt = 5e-5
+"""
+
+import math
+import re
+import tomllib
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from .errors import ParameterError, check, is_integer, is_real
+
+__all__ = ["FluidSpec", "CurveSpec", "NetworkSpec", "LinkSpec", "TimeSpec", "Scene", "load_scene", "dump_scene",
+           "build", "describe", "Built"]
+
+
+def _positive(name, value, allow_zero=False):
+    ok = is_real(value) and (value >= 0 if allow_zero else value > 0)
+    check(ok, name, "must be a finite number " + (">= 0" if allow_zero else "> 0"), value)
+
+
+def _point(name, value):
+    check(isinstance(value, (list, tuple)) and len(value) == 2 and all(is_real(v) for v in value), name,
+          "must be two finite numbers [x, y]", value)
+
+
+def _motion(name, value):
+    if value == "fluid":
+        return None
+    check(is_real(value) and value > 0, name, 'must be "fluid" or a drag coefficient > 0', value)
+    return float(value)
+
+
+@dataclass(frozen=True)
+class FluidSpec:
+    """Stokes flow on the periodic box [0, L]² with N² grid points."""
+
+    N: int
+    L: float
+    mu: float
+    kernel: str = "peskin4"
+
+    def __post_init__(self):
+        check(is_integer(self.N) and 8 <= self.N <= 4096 and self.N % 2 == 0, "fluid.N",
+              "must be an even integer in [8, 4096]", self.N)
+        _positive("fluid.L", self.L)
+        _positive("fluid.mu", self.mu)
+        from .kernels import KERNELS
+
+        check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
+
+
+@dataclass(frozen=True)
+class CurveSpec:
+    """A closed curve: a circle of ``points`` points; ``motion`` "fluid" or a drag ζ; tension (γ, k) or none."""
+
+    name: str
+    center: tuple
+    radius: float
+    points: int
+    motion: object = "fluid"
+    tension: dict = None
+
+    def __post_init__(self):
+        key = f"curves.{self.name}"
+        _point(f"{key}.center", self.center)
+        _positive(f"{key}.radius", self.radius)
+        check(is_integer(self.points) and self.points >= 3, f"{key}.points", "must be an integer >= 3", self.points)
+        _motion(f"{key}.motion", self.motion)
+        if self.tension is not None:
+            check(isinstance(self.tension, dict) and set(self.tension) == {"gamma", "k"}, f"{key}.tension",
+                  "must be { gamma = ..., k = ... }", self.tension)
+            _positive(f"{key}.tension.gamma", self.tension["gamma"], allow_zero=True)
+            _positive(f"{key}.tension.k", self.tension["k"], allow_zero=True)
+
+    @property
+    def drag(self):
+        return _motion("motion", self.motion)
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """A poroelastic disk network (gmsh, ``boundary_points`` boundary nodes), its elasticity and its drag ξ."""
+
+    name: str
+    center: tuple
+    radius: float
+    boundary_points: int
+    model: str
+    mu_E: float
+    lambda_E: float
+    drag: float
+    h: float = None
+
+    def __post_init__(self):
+        key = f"networks.{self.name}"
+        _point(f"{key}.center", self.center)
+        _positive(f"{key}.radius", self.radius)
+        check(is_integer(self.boundary_points) and self.boundary_points >= 8, f"{key}.boundary_points",
+              "must be an integer >= 8", self.boundary_points)
+        from .forces import ELASTICITY_MODELS
+
+        check(self.model in ELASTICITY_MODELS, f"{key}.model", f"must be one of {', '.join(ELASTICITY_MODELS)}",
+              self.model)
+        _positive(f"{key}.mu_E", self.mu_E)
+        _positive(f"{key}.lambda_E", self.lambda_E, allow_zero=True)
+        _positive(f"{key}.drag", self.drag)
+        if self.h is not None:
+            _positive(f"{key}.h", self.h)
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Hookean links (eq. 53) from structure ``a`` to ``b``, stiffness ``k`` of the force density on a."""
+
+    a: str
+    b: str
+    k: float
+    pairing: str = "index"
+    remove_sector: float = 0.0
+
+    def __post_init__(self):
+        _positive("links.k", self.k, allow_zero=True)
+        check(self.pairing in ("index", "nearest"), "links.pairing", 'must be "index" or "nearest"', self.pairing)
+        check(is_real(self.remove_sector) and 0 <= self.remove_sector <= math.pi, "links.remove_sector",
+              "must be a half-angle in [0, pi]", self.remove_sector)
+
+
+@dataclass(frozen=True)
+class TimeSpec:
+    t_end: float
+    dt: float = None
+
+    def __post_init__(self):
+        _positive("time.t_end", self.t_end)
+        if self.dt is not None:
+            _positive("time.dt", self.dt)
+            check(self.dt <= self.t_end, "time.dt", "must be <= time.t_end", self.dt)
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    time: TimeSpec
+    fluid: FluidSpec = None
+    curves: tuple = ()
+    networks: tuple = ()
+    links: tuple = ()
+
+    def __post_init__(self):
+        names = [c.name for c in self.curves] + [n.name for n in self.networks]
+        check(len(names) > 0, "scene", "needs at least one curve or network", self.name)
+        check(len(set(names)) == len(names), "scene", "structure names must be distinct", names)
+        for i, link in enumerate(self.links):
+            for side in ("a", "b"):
+                check(getattr(link, side) in names, f"links[{i}].{side}",
+                      f"must name a structure of the scene ({', '.join(names)})", getattr(link, side))
+            check(link.a != link.b, f"links[{i}]", "must join two different structures", link.a)
+        if self.fluid is None:
+            for c in self.curves:
+                check(c.drag is not None, f"curves.{c.name}.motion", "a scene without fluid needs a drag", c.motion)
+
+    def structure_names(self):
+        return [c.name for c in self.curves] + [n.name for n in self.networks]
+
+
+# --- TOML -------------------------------------------------------------------------------------
+
+_TABLES = {"fluid": FluidSpec, "time": TimeSpec}
+
+
+def _key_lines(text):
+    """(table path, key) → line number, for the error messages (a small scan of the TOML text)."""
+    lines = {}
+    table = ()
+    counts = {}
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        header = re.match(r"^\[\[\s*([^\]]+?)\s*\]\]$", line) or re.match(r"^\[\s*([^\]]+?)\s*\]$", line)
+        if header:
+            path = tuple(p.strip().strip('"') for p in header.group(1).split("."))
+            if line.startswith("[["):
+                counts[path] = counts.get(path, -1) + 1
+                path = path + (counts[path],)
+            table = path
+            lines.setdefault(table, number)
+            continue
+        m = re.match(r'^"?([A-Za-z0-9_\-]+)"?\s*=', line)
+        if m:
+            lines[table + (m.group(1),)] = number
+    return lines
+
+
+def _make(cls, data, where, lines, extra=None):
+    allowed = {f.name for f in fields(cls)} - set(extra or {})
+    for key in data:
+        if key not in allowed:
+            line = lines.get(where + (key,), lines.get(where, "?"))
+            raise ParameterError(".".join(map(str, where + (key,))), f"unknown key (line {line}); allowed: "
+                                 f"{', '.join(sorted(allowed))}")
+    required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
+    required -= set(extra or {})
+    for key in sorted(required - set(data)):
+        raise ParameterError(".".join(map(str, where + (key,))), f"missing (table on line {lines.get(where, '?')})")
+    try:
+        return cls(**(extra or {}), **data)
+    except ParameterError as exc:
+        key = exc.name.split(".")[-1].split("[")[0]
+        line = lines.get(where + (key,), lines.get(where, "?"))
+        raise ParameterError(exc.name, f"{exc.allowed} (line {line})", exc.value) from None
+
+
+def load_scene(path):
+    """Read and validate a scene from a TOML file; every error names the key and its line."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ParameterError("scene", f"cannot read the file ({exc.strerror})", str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("scene", f"not valid TOML: {exc}", str(path)) from None
+    lines = _key_lines(text)
+    allowed = {"name", "fluid", "time", "curves", "networks", "links"}
+    for key in data:
+        if key not in allowed:
+            raise ParameterError(key, f"unknown key (line {lines.get((key,), lines.get((), '?'))}); allowed: "
+                                 f"{', '.join(sorted(allowed))}")
+    if "time" not in data:
+        raise ParameterError("time", "missing: the scene needs a [time] table with t_end")
+    curves = tuple(_make(CurveSpec, v, ("curves", k), lines, {"name": k}) for k, v in data.get("curves", {}).items())
+    nets = tuple(_make(NetworkSpec, v, ("networks", k), lines, {"name": k})
+                 for k, v in data.get("networks", {}).items())
+    links = tuple(_make(LinkSpec, v, ("links", i), lines) for i, v in enumerate(data.get("links", [])))
+    fluid = _make(FluidSpec, data["fluid"], ("fluid",), lines) if "fluid" in data else None
+    time_spec = _make(TimeSpec, data["time"], ("time",), lines)
+    try:
+        return Scene(name=str(data.get("name", path.stem)), time=time_spec, fluid=fluid, curves=curves,
+                     networks=nets, links=links)
+    except ParameterError as exc:
+        m = re.match(r"links\[(\d+)\]\.?(\w*)", exc.name)
+        where = ("links", int(m.group(1))) + ((m.group(2),) if m and m.group(2) else ()) if m else (exc.name,)
+        line = lines.get(where, lines.get(where[:2], "?"))
+        raise ParameterError(exc.name, f"{exc.allowed} (line {line})", exc.value) from None
+
+
+# --- building the solver ---------------------------------------------------------------------------
+
+@dataclass
+class Built:
+    """What :func:`build` made: the system, the structures by name, and the scene."""
+
+    scene: Scene
+    system: object
+    structures: dict
+    links: list
+
+
+def _link_pairs(spec, a, b, comm):
+    from .structures import Curve
+
+    def points(struct):
+        if isinstance(struct, Curve):
+            return struct.s, np.arange(struct.n)
+        r = np.linalg.norm(struct.s_all - struct.center_ref, axis=1)
+        boundary = np.flatnonzero(r > r.max() - 1e-9 * max(r.max(), 1.0))  # the boundary nodes
+        return struct.s_all[boundary], struct.ids_all[boundary]
+
+    sa, ia = points(a)
+    sb, ib = points(b)
+    if spec.pairing == "index":
+        check(len(ia) == len(ib), "links.pairing", f'"index" needs the same number of points ({len(ia)} != {len(ib)})')
+        pa, pb = ia, ib
+    else:  # each point of a to the nearest point of b
+        d2 = ((sa[:, None, :] - sb[None, :, :]) ** 2).sum(axis=2)
+        pa, pb = ia, ib[np.argmin(d2, axis=1)]
+    if spec.remove_sector > 0:
+        c = a.center_ref
+        theta = np.arctan2(sa[:, 1] - c[1], sa[:, 0] - c[0])
+        keep = np.abs(theta) >= spec.remove_sector
+        pa, pb = pa[keep], pb[keep]
+    return pa, pb
+
+
+def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
+    """Create the structures, forces, fluid and system a scene lists, and nothing else (collective)."""
+    from . import meshes
+    from .forces import CurveTension, Links, elastic_force
+    from .structures import Curve, Network
+    from .system import Body, FluidCoupling, ImmersedSystem
+
+    structures, bodies, forces = {}, [], []
+    for c in scene.curves:
+        curve = Curve.circle(c.center, c.radius, c.points, comm=comm, name=c.name)
+        curve.center_ref = np.asarray(c.center, dtype=float)
+        structures[c.name] = curve
+        bodies.append(Body(curve, c.drag, c.name))
+        if c.tension is not None:
+            forces.append(CurveTension(curve, c.tension["gamma"], c.tension["k"]))
+    for n in scene.networks:
+        msh = meshes.cell(comm, R=n.radius, center=tuple(n.center), boundary_points=n.boundary_points, h=n.h)
+        net = Network(msh)
+        net.name = n.name
+        net.center_ref = np.asarray(n.center, dtype=float)
+        # reference coordinates and input node numbers of every node, on every rank, for link pairing
+        net.s_all, net.ids_all = comm.bcast((net.gather(net.s), net.gather(net.global_ids)), root=0)
+        structures[n.name] = net
+        bodies.append(Body(net, n.drag, n.name))
+        forces.append(elastic_force(n.model, net, n.mu_E, n.lambda_E))
+    links = []
+    for spec in scene.links:
+        a, b = structures[spec.a], structures[spec.b]
+        pa, pb = _link_pairs(spec, a, b, comm)
+        link = Links(a, pa, b, pb, spec.k)
+        links.append(link)
+        forces.append(link)
+    fluid = None
+    if scene.fluid is not None:
+        f = scene.fluid
+        fluid = FluidCoupling.build(f.N, mu=f.mu, L=f.L, kernel=f.kernel, comm=comm, fft=fft)
+    system = ImmersedSystem(bodies, forces, fluid, comm=comm)
+    return Built(scene, system, structures, links)
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def dump_scene(scene):
+    """The scene as TOML text that :func:`load_scene` reads back to an equal scene."""
+    def table(obj, skip=("name",)):
+        return [f"{f.name} = {_toml_value(getattr(obj, f.name))}" for f in fields(obj)
+                if f.name not in skip and getattr(obj, f.name) is not None]
+
+    out = [f"name = {_toml_value(scene.name)}", ""]
+    if scene.fluid is not None:
+        out += ["[fluid]", *table(scene.fluid, ()), ""]
+    for c in scene.curves:
+        out += [f"[curves.{c.name}]", *table(c), ""]
+    for n in scene.networks:
+        out += [f"[networks.{n.name}]", *table(n), ""]
+    for link in scene.links:
+        out += ["[[links]]", *table(link, ()), ""]
+    out += ["[time]", *table(scene.time, ())]
+    return "\n".join(out) + "\n"
+
+
+def describe(built):
+    """One line per thing the solver built: what a run of this scene contains."""
+    system = built.system
+    lines = []
+    for b in system.bodies:
+        s = b.structure
+        kind = "network" if hasattr(s, "mesh") else "curve"
+        size = s.n_global if kind == "network" else s.n
+        motion = "moves with the fluid" if b.drag is None else f"drag {b.drag:g}"
+        lines.append(f"{kind} {b.name}: {size} points, {motion}")
+    for term in system.forces:
+        target = getattr(term, "acts_on", None)
+        what = type(term).__name__
+        if target is None:
+            lines.append(f"force {what}: {term.n_links} links ({len(term.ia)} on this rank)")
+        else:
+            lines.append(f"force {what} on {getattr(target, 'name', 'network')}")
+    if system.fluid is None:
+        lines.append("no fluid: no grid, no Stokes solver")
+    else:
+        g = system.fluid.grid
+        lines.append(f"fluid: {g.N}^{g.dim} periodic grid, L = {g.L:g}, mu = {system.fluid.stokes.mu:g}, "
+                     f"kernel {system.fluid.transfer.kernel.name}, FFT {system.fluid.stokes.backend}")
+    return lines

@@ -1,0 +1,124 @@
+"""Scenes: TOML round trip, refusal of bad scenes with key and line, building only what is listed."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fem_poroib.errors import ParameterError
+from fem_poroib.integrators import Simulation
+from fem_poroib.scene import build, dump_scene, load_scene
+
+ROOT = Path(__file__).resolve().parent.parent
+DEMOS = ROOT / "demos"
+
+DRAGGED = """name = "a dragged ring"
+[curves.ring]
+center = [0.5, 0.5]
+radius = 0.25
+points = 64
+motion = 2.0
+tension = { gamma = 0.0, k = 1.0 }
+[time]
+t_end = 0.01
+"""
+
+
+@pytest.mark.parametrize("name", ["bleb_viscous.toml", "bleb_poroelastic.toml"])
+def test_round_trip(tmp_path, name):
+    scene = load_scene(DEMOS / name)
+    path = tmp_path / "again.toml"
+    path.write_text(dump_scene(scene))
+    assert load_scene(path) == scene
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda t: t.replace("radius = 10.0", "radius = -10.0"), r"curves\.membrane\.radius: must be a finite number > 0 \(line 14\)"),
+        (lambda t: t.replace("points = 267\nmotion = \"fluid\"", "points = 267\nmotion = \"fluid\"\ncolour = 3", 1),
+         r"curves\.membrane\.colour: unknown key \(line 17\)"),
+        (lambda t: t.replace('b = "membrane"', 'b = "membrne"'), r"links\[0\]\.b: must name a structure .* \(line 28\)"),
+        (lambda t: t.replace("mu = 1.0 ", "mu = 0.0 "), r"fluid\.mu: must be a finite number > 0 \(line 10\)"),
+        (lambda t: t.replace("t_end = 20.0\n", ""), r"time\.t_end: missing"),
+        (lambda t: t.replace("[fluid]", "[fluids]"), r"fluids: unknown key"),
+        (lambda t: t.replace('motion = "fluid"', 'motion = "water"'), r"curves\.membrane\.motion: must be \"fluid\" or a drag"),
+    ],
+)
+def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
+    text = (DEMOS / "bleb_viscous.toml").read_text()
+    path = tmp_path / "bad.toml"
+    path.write_text(edit(text))
+    with pytest.raises(ParameterError, match=message):
+        load_scene(path)
+
+
+def test_invalid_toml_and_missing_file(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("name = [\n")
+    with pytest.raises(ParameterError, match="scene: not valid TOML"):
+        load_scene(path)
+    with pytest.raises(ParameterError, match="scene: cannot read"):
+        load_scene(tmp_path / "none.toml")
+
+
+def test_scene_without_fluid_builds_and_calls_no_stokes(tmp_path, monkeypatch):
+    import fem_poroib.fluid as fluid
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a scene without fluid built a Stokes solver")
+
+    monkeypatch.setattr(fluid.StokesFFT, "__init__", refuse)
+    monkeypatch.setattr(fluid.StokesFFT, "solve", refuse)
+    path = tmp_path / "ring.toml"
+    path.write_text(DRAGGED)
+    built = build(load_scene(path), MPI.COMM_WORLD)
+    assert built.system.fluid is None
+    ring = built.structures["ring"]
+    ring.X[:] = 0.5 + 1.05 * (ring.s - 0.5)
+    sim = Simulation(built.system, dt=1e-3)
+    sim.advance(20)
+    r = np.linalg.norm(ring.X - 0.5, axis=1)
+    assert r.max() < 1.05 * 0.25  # it contracts towards its rest length
+
+
+def test_a_fluid_free_scene_needs_drag(tmp_path):
+    path = tmp_path / "ring.toml"
+    path.write_text(DRAGGED.replace("motion = 2.0", 'motion = "fluid"'))
+    with pytest.raises(ParameterError, match="curves.ring.motion: a scene without fluid needs a drag"):
+        load_scene(path)
+
+
+def cli(*args, nproc=1):
+    cmd = [sys.executable, "-m", "fem_poroib.cli", *args]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+def test_cli_check_and_run_restart_identity(tmp_path):
+    r = cli("check", str(DEMOS / "bleb_viscous.toml"), "--build")
+    assert r.returncode == 0 and "no fluid" not in r.stdout and "curve membrane: 267 points" in r.stdout
+    straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
+    scene = str(DEMOS / "bleb_viscous.toml")
+    assert cli("run", scene, "--t-end", "0.02", "--checkpoint", str(straight)).returncode == 0
+    assert cli("run", scene, "--t-end", "0.01", "--checkpoint", str(half)).returncode == 0
+    r = cli("run", scene, "--t-end", "0.02", "--restart", str(half), "--checkpoint", str(rest))
+    assert r.returncode == 0, r.stderr
+    a, b = np.load(straight), np.load(rest)
+    assert int(a["steps"]) == int(b["steps"]) == 400
+    for key in ("membrane__X", "cortex__X"):
+        assert np.array_equal(a[key], b[key])
+
+
+def test_cli_bad_scene_is_one_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text((DEMOS / "bleb_viscous.toml").read_text().replace("points = 267", "points = 2", 1))
+    r = cli("check", str(path))
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "curves.membrane.points" in r.stderr and "line 15" in r.stderr
