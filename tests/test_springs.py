@@ -60,6 +60,15 @@ def test_forces_are_finite_differences_of_link_energy(network):
     assert max_force_error(lambda: link_energy(network, *table), network.q_local, F, nodes, eps=1e-7) < 1e-7
 
 
+def test_compiled_forces_equal_the_energy_derivative(network):
+    """The compiled eq. (26) forces equal −∂E/∂X assembled from the UFL link energy, to rounding."""
+    spring = SpringForce(network, LAM)
+    wobble(network)
+    fast = spring.compute().copy()
+    ref = spring.compute_from_energy().copy()
+    assert np.abs(fast - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
 def test_eq26_link_force(network):
     """A single stretched link: the force on X_i is −k (|v| − d)/d · v/|v| (eq. 26)."""
     if network.comm.size > 1:
