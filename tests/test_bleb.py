@@ -1,22 +1,16 @@
 """The blebbing cell (Sec. 4.1) in short runs: the bleb starts where the links were cut."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from helpers import launch
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def run(args, nproc=1):
-    cmd = [sys.executable, str(ROOT / "demos" / "bleb.py"), *args]
-    if nproc > 1:
-        cmd = ["mpirun", "-n", str(nproc), *cmd]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT,
-                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    r = launch([ROOT / "demos" / "bleb.py", *args], nproc)
     assert r.returncode == 0, r.stderr
     return r
 

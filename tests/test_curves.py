@@ -8,7 +8,7 @@ from fem_poroib import meshes
 from fem_poroib.errors import ParameterError
 from fem_poroib.forces import CurveTension, Links
 from fem_poroib.structures import Curve, Network
-from fdcheck import max_force_error
+from helpers import max_force_error
 
 
 def wobbly(M=64, r=10.0):

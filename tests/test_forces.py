@@ -9,7 +9,7 @@ from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, Material, get_material, linear_elastic, neo_hookean
 from fem_poroib.structures import Network
 from fem_poroib.system import PoroelasticSystem
-from fdcheck import max_force_error
+from helpers import max_force_error
 
 MU, LAM = 0.05, 0.07
 

@@ -1,13 +1,11 @@
 """ParaView output: the network XDMF and the grid VTK files read back."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+from helpers import launch
 
 from fem_poroib.fluid import PeriodicGrid
 from fem_poroib.output import GridVTK, read_vti
@@ -35,11 +33,8 @@ def test_vti_roundtrip(tmp_path, dim):
 @pytest.mark.parametrize("nproc", [1, 2])
 def test_demo_output_reads_back(tmp_path, nproc):
     out, save = tmp_path / "pv", tmp_path / "r.npz"
-    cmd = [sys.executable, str(ROOT / "demos" / "radial_relaxation.py"), "--N", "32", "--t-end", "0.02",
-           "--output", str(out), "--save", str(save)]
-    if nproc > 1:
-        cmd = ["mpirun", "-n", str(nproc), *cmd]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=300)
+    r = launch([ROOT / "demos" / "radial_relaxation.py", "--N", "32", "--t-end", "0.02", "--output", out,
+                "--save", save], nproc, timeout=300)
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == [
         "fluid.pvd", "fluid_0000.vti", "fluid_0001.vti", "fluid_0002.vti", "network.h5", "network.xdmf"]

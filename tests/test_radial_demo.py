@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import launch
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "demos" / "radial_relaxation.py"
@@ -22,11 +23,7 @@ def load_demo():
 
 
 def run(args, nproc=1, timeout=600):
-    cmd = [sys.executable, str(DEMO), *args]
-    if nproc > 1:
-        cmd = ["mpirun", "-n", str(nproc), *cmd]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, cwd=ROOT)
+    return launch([DEMO, *args], nproc, timeout)
 
 
 def test_coarse_run_meets_error_bound():

@@ -1,12 +1,10 @@
 """Scenes: TOML round trip, refusal of bad scenes with key and line, building only what is listed."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import launch
 from mpi4py import MPI
 
 from fem_poroib.errors import ParameterError
@@ -94,11 +92,7 @@ def test_a_fluid_free_scene_needs_drag(tmp_path):
 
 
 def cli(*args, nproc=1):
-    cmd = [sys.executable, "-m", "fem_poroib.cli", *args]
-    if nproc > 1:
-        cmd = ["mpirun", "-n", str(nproc), *cmd]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return launch(["-m", "fem_poroib.cli", *args], nproc, timeout=300)
 
 
 def test_cli_check_and_run_restart_identity(tmp_path):

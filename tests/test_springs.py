@@ -8,7 +8,7 @@ from fem_poroib import meshes
 from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, SpringForce, linear_elastic, neo_hookean
 from fem_poroib.structures import Network
-from fdcheck import max_force_error
+from helpers import max_force_error
 
 LAM = 0.05
 

@@ -1,4 +1,4 @@
-"""Central-difference check of nodal forces against an energy, shared by the force tests."""
+"""Helpers shared by the tests: a central-difference force check and a demo launcher."""
 
 import numpy as np
 
@@ -19,3 +19,18 @@ def max_force_error(energy, positions, forces, nodes, eps=1e-6):
             positions[k, c] += eps
             worst = max(worst, abs(-(Ep - Em) / (2 * eps) - forces[k, c]))
     return worst / np.abs(forces).max()
+
+
+def launch(args, nproc=1, timeout=600):
+    """Run ``python ARGS`` from the repository root (under ``mpirun -n nproc`` if nproc > 1)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    cmd = [sys.executable, *map(str, args)]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root,
+                          env=dict(os.environ, PYTHONPATH=str(root)))
