@@ -199,8 +199,6 @@ class Scene:
 
 # --- TOML -------------------------------------------------------------------------------------
 
-_TABLES = {"fluid": FluidSpec, "time": TimeSpec}
-
 
 def _key_lines(text):
     """(table path, key) → line number, for the error messages (a small scan of the TOML text)."""
