@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, check_writable, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, check_writable, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import save_json_atomic
@@ -145,7 +145,7 @@ def main(argv=None):
     check(dt is None or (math.isfinite(dt) and 0 < dt <= t_end), "dt", "must be finite, > 0 and <= t-end", dt)
     check(math.isfinite(args.sample) and 0 < args.sample <= t_end, "sample", "must be in (0, t-end]", args.sample)
     comm = MPI.COMM_WORLD
-    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    say = printer(comm)
     out = Path(args.out)
     check_writable(out, "out", comm, folder=True)
     if args.json:

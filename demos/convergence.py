@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS
 from fem_poroib.io import save_bytes_atomic, save_json_atomic
@@ -185,7 +185,7 @@ def main(argv=None):
     check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
     check(0 < args.sample <= args.t_end, "sample", "must be in (0, t-end]", args.sample)
     comm = MPI.COMM_WORLD
-    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    say = printer(comm)
     radial = load_radial()
     results = {}
     for model in args.models:
@@ -194,7 +194,7 @@ def main(argv=None):
             row = run_one(radial, model, N, args.t_end, args.sample, comm)
             rows.append(row)
             say(f"{model:12s} N = {N:4d}: {row['points']:6d} nodes, dt = {row['dt']:.3g}, L2 = {row['L2']:.3e}, "
-                f"Linf = {row['Linf']:.3e}, {row['wall_s']:.2f} s", flush=True)
+                f"Linf = {row['Linf']:.3e}, {row['wall_s']:.2f} s")
         h = np.array([r["h"] for r in rows])
         p2, c2 = fit_order(h, [r["L2"] for r in rows])
         pinf, cinf = fit_order(h, [r["Linf"] for r in rows])

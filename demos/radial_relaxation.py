@@ -31,7 +31,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import ArgumentParser, check_writable, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, check_writable, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
@@ -172,7 +172,7 @@ def main(argv=None):
         check_writable(args.save, "save", comm)
     if args.output:
         check_writable(args.output, "output", comm, folder=True)
-    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    say = printer(comm)
 
     stem = args.save[:-4] if args.save else "radial_relaxation"
     failure_path = stem + ".last_good.npz"

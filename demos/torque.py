@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.io import save_json_atomic
 from fem_poroib.reference import RadialProblem
@@ -156,7 +156,7 @@ def main(argv=None):
     check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
     check(args.every >= 1, "every", "must be >= 1", args.every)
     comm = MPI.COMM_WORLD
-    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    say = printer(comm)
     radial = load_radial()
     results, snapshot = {}, None
     finest = max(args.N)
@@ -169,7 +169,7 @@ def main(argv=None):
             runs.append(run)
             say(f"{model:12s} N = {N:4d}: max |torque| = {run['max_torque']:.3e} "
                 f"({run['max_torque_relative']:.1e} of |F|R), max |q_theta| = {run['max_q_theta']:.3e} "
-                f"({run['max_q_theta'] / run['max_q_r_initial']:.1e} of the initial radial displacement)", flush=True)
+                f"({run['max_q_theta'] / run['max_q_r_initial']:.1e} of the initial radial displacement)")
         # the headline numbers are those of the finest grid; every grid is in "runs"
         results[model] = {"max_torque": runs[-1]["max_torque"], "max_q_theta": runs[-1]["max_q_theta"],
                           "N": runs[-1]["N"], "runs": runs}

@@ -14,12 +14,20 @@ from mpi4py import MPI
 
 from .errors import InstabilityError, Interrupted, ParameterError, check
 
-__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable"]
+__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer"]
 
 
 def _say(message):
     if MPI.COMM_WORLD.rank == 0:
         print(message, file=sys.stderr, flush=True)
+
+
+def printer(comm=None):
+    """``print`` on rank 0 (flushed, so piped output arrives as it is made), nothing elsewhere."""
+    comm = comm or MPI.COMM_WORLD
+    if comm.rank != 0:
+        return lambda *args, **kwargs: None
+    return lambda *args, **kwargs: print(*args, **kwargs, flush=True)
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -174,7 +182,7 @@ def _run(args):
     check(checkpoint.endswith(".npz"), "checkpoint", "checkpoint file name must end in .npz", checkpoint)
     check_writable(checkpoint, "checkpoint", comm)
     built = build(scene, comm)
-    say = print if comm.rank == 0 else (lambda *a, **k: None)
+    say = printer(comm)
     for line in describe(built):
         say(line)
     sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint, progress_every=args.progress,

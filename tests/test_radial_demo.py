@@ -133,21 +133,29 @@ def test_restart_continues_identically(tmp_path, nproc):
 
 
 def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
+    import selectors
     import signal
     import time
 
     ck = tmp_path / "ck.npz"
     cmd = [sys.executable, str(DEMO), "--N", "64", "--dt", "1e-5", "--t-end", "10", "--checkpoint", str(ck)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    deadline = time.time() + 120
-    while time.time() < deadline:  # wait until it is stepping (the header line is printed)
-        line = p.stdout.readline()
-        if "L2/qmax" in line:
-            break
-    time.sleep(1.0)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=120)
+                         env=dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1"))
+    try:
+        sel = selectors.DefaultSelector()
+        sel.register(p.stdout, selectors.EVENT_READ)
+        deadline, started = time.time() + 120, False
+        while time.time() < deadline and not started:  # wait until it is stepping (the header is printed)
+            if sel.select(timeout=1.0):
+                line = p.stdout.readline()
+                started = "L2/qmax" in line
+        assert started, "the demo never printed its table header"
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
     assert p.returncode == 130, err
     assert "interrupted at step" in err and "Traceback" not in err
     saved = np.load(ck)
