@@ -161,7 +161,9 @@ class Simulation:
                 self.wall += time.perf_counter() - t_start
                 self._fail(problem)
             if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
+                t_io = time.perf_counter()
                 self.checkpoint(self.checkpoint_path)
+                t_start += time.perf_counter() - t_io  # writing is not stepping: keep it out of wall
             if self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm):
                 self.wall += time.perf_counter() - t_start
                 path = self.checkpoint_path or self.failure_path
