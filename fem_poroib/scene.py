@@ -223,6 +223,8 @@ def _key_lines(text):
 
 
 def _make(cls, data, where, lines, extra=None):
+    if not isinstance(data, dict):
+        raise ParameterError(".".join(map(str, where)), f"must be a table (line {lines.get(where, '?')})", data)
     allowed = {f.name for f in fields(cls)} - set(extra or {})
     for key in data:
         if key not in allowed:
@@ -231,8 +233,9 @@ def _make(cls, data, where, lines, extra=None):
                                  f"{', '.join(sorted(allowed))}")
     required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}
     required -= set(extra or {})
-    for key in sorted(required - set(data)):
-        raise ParameterError(".".join(map(str, where + (key,))), f"missing (table on line {lines.get(where, '?')})")
+    missing = sorted(required - set(data))
+    if missing:
+        raise ParameterError(".".join(map(str, where + (missing[0],))), f"missing (table on line {lines.get(where, '?')})")
     try:
         return cls(**(extra or {}), **data)
     except ParameterError as exc:
@@ -260,6 +263,10 @@ def load_scene(path):
                                  f"{', '.join(sorted(allowed))}")
     if "time" not in data:
         raise ParameterError("time", "missing: the scene needs a [time] table with t_end")
+    for key, kind in (("curves", dict), ("networks", dict), ("links", list)):
+        if key in data and not isinstance(data[key], kind):
+            what = "tables [curves.NAME]" if kind is dict else "an array of tables [[links]]"
+            raise ParameterError(key, f"must be {what} (line {lines.get((key,), '?')})", data[key])
     curves = tuple(_make(CurveSpec, v, ("curves", k), lines, {"name": k}) for k, v in data.get("curves", {}).items())
     nets = tuple(_make(NetworkSpec, v, ("networks", k), lines, {"name": k})
                  for k, v in data.get("networks", {}).items())

@@ -1,5 +1,6 @@
 """Scenes: TOML round trip, refusal of bad scenes with key and line, building only what is listed."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,8 @@ def test_round_trip(tmp_path, name):
         (lambda t: t.replace("t_end = 20.0\n", ""), r"time\.t_end: missing"),
         (lambda t: t.replace("[fluid]", "[fluids]"), r"fluids: unknown key"),
         (lambda t: t.replace('motion = "fluid"', 'motion = "water"'), r"curves\.membrane\.motion: must be \"fluid\" or a drag"),
+        (lambda t: re.sub(r"\[fluid\]\n(.*\n){3}", "fluid = 3\n", t), r"fluid: must be a table"),
+        (lambda t: t.replace("[[links]]", "[links.first]"), r"links: must be an array of tables"),
     ],
 )
 def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
