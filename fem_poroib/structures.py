@@ -268,7 +268,12 @@ class Curve:
         return out
 
     def state_check(self):
-        return None if np.all(np.isfinite(self.X)) else f"NaN/Inf in the positions of curve {self.name!r}"
+        """None if usable; NaN/Inf, or points gone further than 100 perimeters (a blow-up), are not."""
+        if not np.all(np.isfinite(self.X)):
+            return f"NaN/Inf in the positions of curve {self.name!r}"
+        if np.abs(self.X - self.s).max() > 100 * self.seg0.sum():
+            return f"curve {self.name!r} moved more than 100 perimeters (blowing up)"
+        return None
 
     @classmethod
     def circle(cls, center, radius, M, comm=MPI.COMM_WORLD, name="curve"):

@@ -78,3 +78,12 @@ def test_bad_curves():
         Curve.circle((0, 0), 1.0, 2)
     with pytest.raises(ParameterError, match="gamma"):
         CurveTension(wobbly(), gamma=-1.0, k=1.0)
+
+
+def test_state_check_flags_blow_up():
+    c = wobbly()
+    assert c.state_check() is None
+    c.X[3] = [1e9, 0.0]
+    assert "blowing up" in c.state_check()
+    c.X[3] = [np.nan, 0.0]
+    assert "NaN" in c.state_check()

@@ -1,0 +1,74 @@
+"""Time-step study of the blebbing cell: is the pressure-drop curve converged in Δt?
+
+Problem: `demos/bleb.py --model M` (paper Sec. 4.1, Table 1).  For each Δt given, the run is
+repeated with Δt/2, and the largest difference between the two normalised front-minus-rear
+pressure curves (Fig. 8) is reported as a fraction of the curve's maximum; the issue's criterion
+is 1%.  A Δt that blows up is reported as unstable.  Each run is a separate process.
+
+    python3 benchmarks/bleb_dt.py --model viscous --dt 5e-4 2.5e-4 --t-end 20
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(model, dt, t_end, sample, folder):
+    path = Path(folder) / f"{model}_{dt:g}.json"
+    cmd = [sys.executable, str(ROOT / "demos" / "bleb.py"), "--model", model, "--dt", repr(dt), "--t-end",
+           repr(t_end), "--sample", repr(sample), "--out", str(folder), "--json", str(path), "--progress", "0"]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    if r.returncode == 3:
+        return None
+    if r.returncode != 0:
+        raise SystemExit(r.stderr)
+    return json.loads(path.read_text())
+
+
+def main(argv=None):
+    sys.path.insert(0, str(ROOT))
+    from fem_poroib.cli import ArgumentParser
+
+    parser = ArgumentParser(prog="bleb_dt.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=("viscous", "poroelastic"), default="viscous")
+    parser.add_argument("--dt", type=float, nargs="+", required=True)
+    parser.add_argument("--t-end", dest="t_end", type=float, default=20.0)
+    parser.add_argument("--sample", type=float, default=0.05)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    for dt in args.dt:
+        if not (0 < dt <= args.t_end):
+            parser.error(f"argument --dt: must be in (0, t-end], got {dt}")
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for dt in args.dt:
+            a, b = run(args.model, dt, args.t_end, args.sample, folder), run(args.model, dt / 2, args.t_end,
+                                                                            args.sample, folder)
+            row = {"dt": dt, "stable": a is not None, "stable_half": b is not None}
+            if a is not None and b is not None:
+                da, db = np.array(a["history"]["pressure_drop"]), np.array(b["history"]["pressure_drop"])
+                scale = np.abs(db).max()
+                row.update(max_difference_of_max=float(np.abs(da - db).max() / scale),
+                           wall_s=a["wall_s"], wall_half_s=b["wall_s"], peak_delay_s=a["peak_delay_s"],
+                           pressure_jump_drop_percent=a["pressure_jump_drop_percent"])
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    if args.json:
+        from fem_poroib.io import save_json_atomic
+
+        save_json_atomic(args.json, {"model": args.model, "t_end": args.t_end, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    from fem_poroib.cli import run_main
+
+    run_main(main)
