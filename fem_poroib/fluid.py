@@ -238,24 +238,18 @@ def _mult2(fr, P):
 
 
 @numba.njit(cache=True)
-def _mult2p(fr, P, Q, pr):
+def _pressure(fr, Q, pr):
+    """p̂ = −i k·f̂/|k|² (Q = k/|k|², already scaled) from the spectrum before _mult2/_mult3 project it."""
+    d = fr.shape[0]
     n = fr.shape[1]
     for i in range(n):
-        x0 = fr[0, i, 0]
-        y0 = fr[0, i, 1]
-        x1 = fr[1, i, 0]
-        y1 = fr[1, i, 1]
-        q0 = Q[0, i]
-        q1 = Q[1, i]
-        pr[i, 0] = q0 * y0 + q1 * y1
-        pr[i, 1] = -(q0 * x0 + q1 * x1)
-        a = P[0, i]
-        b = P[1, i]
-        c = P[2, i]
-        fr[0, i, 0] = a * x0 + b * x1
-        fr[0, i, 1] = a * y0 + b * y1
-        fr[1, i, 0] = b * x0 + c * x1
-        fr[1, i, 1] = b * y0 + c * y1
+        re = 0.0
+        im = 0.0
+        for a in range(d):
+            re += Q[a, i] * fr[a, i, 1]
+            im -= Q[a, i] * fr[a, i, 0]
+        pr[i, 0] = re
+        pr[i, 1] = im
 
 
 @numba.njit(cache=True)
@@ -263,30 +257,6 @@ def _mult3(fr, P):
     # P rows: [P00, P01, P02, P11, P12, P22]
     n = fr.shape[1]
     for i in range(n):
-        p00 = P[0, i]
-        p01 = P[1, i]
-        p02 = P[2, i]
-        p11 = P[3, i]
-        p12 = P[4, i]
-        p22 = P[5, i]
-        for r in range(2):
-            f0 = fr[0, i, r]
-            f1 = fr[1, i, r]
-            f2 = fr[2, i, r]
-            fr[0, i, r] = p00 * f0 + p01 * f1 + p02 * f2
-            fr[1, i, r] = p01 * f0 + p11 * f1 + p12 * f2
-            fr[2, i, r] = p02 * f0 + p12 * f1 + p22 * f2
-
-
-@numba.njit(cache=True)
-def _mult3p(fr, P, Q, pr):
-    n = fr.shape[1]
-    for i in range(n):
-        q0 = Q[0, i]
-        q1 = Q[1, i]
-        q2 = Q[2, i]
-        pr[i, 0] = q0 * fr[0, i, 1] + q1 * fr[1, i, 1] + q2 * fr[2, i, 1]
-        pr[i, 1] = -(q0 * fr[0, i, 0] + q1 * fr[1, i, 0] + q2 * fr[2, i, 0])
         p00 = P[0, i]
         p01 = P[1, i]
         p02 = P[2, i]
@@ -364,7 +334,6 @@ class StokesFFT:
         self._P = np.ascontiguousarray(P.reshape(len(pairs), -1))
         self._Q = np.ascontiguousarray(Q.reshape(d, -1))
         self._mult = _mult2 if d == 2 else _mult3
-        self._multp = _mult2p if d == 2 else _mult3p
         if backend == "fftw":
             self._init_fftw()
 
@@ -436,9 +405,8 @@ class StokesFFT:
         if pressure:
             if self._pinv is None:
                 self._init_pressure_plan()
-            self._multp(self._fr, self._P, self._Q, self._pr)
-        else:
-            self._mult(self._fr, self._P)
+            _pressure(self._fr, self._Q, self._pr)
+        self._mult(self._fr, self._P)
         if out is None:
             u = _nrt_empty(g.vector_shape)
             if not self._is_aligned(u, self._align_out):
@@ -489,9 +457,8 @@ class StokesFFT:
         fr = fh.reshape(d, -1).view(np.float64).reshape(d, -1, 2)
         if pressure:
             ph = np.empty(self._hshape, dtype=np.complex128)
-            self._multp(fr, self._P, self._Q, ph.reshape(-1).view(np.float64).reshape(-1, 2))
-        else:
-            self._mult(fr, self._P)
+            _pressure(fr, self._Q, ph.reshape(-1).view(np.float64).reshape(-1, 2))
+        self._mult(fr, self._P)
         u = sfft.irfftn(fh, s=self._s, axes=self._axes, overwrite_x=True, workers=self.workers)
         if out is not None:
             out[...] = u
