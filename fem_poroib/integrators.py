@@ -15,7 +15,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from .errors import InstabilityError, Interrupted, ParameterError, check, is_integer
+from .errors import InstabilityError, Interrupted, ParameterError, check, is_integer, is_real
 from .io import save_npz_atomic
 
 _INTERRUPT_CHECK = 10  # steps between the ranks' common look at the interrupt flag
@@ -106,6 +106,8 @@ class Simulation:
               "must be a whole number of steps >= 0", checkpoint_every)
         check(checkpoint_every == 0 or checkpoint_path is not None, "checkpoint",
               "a checkpoint file is needed to checkpoint every few steps", checkpoint_path)
+        check(is_real(progress_every) and progress_every >= 0, "progress",
+              "seconds between progress lines must be finite and >= 0 (0: none)", progress_every)
         self.checkpoint_path = checkpoint_path
         self.checkpoint_every = int(checkpoint_every)
         self.progress_every = float(progress_every)

@@ -37,3 +37,13 @@ def test_poroelastic_bleb_runs(tmp_path, nproc):
     s = json.loads(path.read_text())
     assert s["steps"] == 250 and s["ranks"] == nproc
     assert abs(s["pressure_jump_initial"] / 29.0 - 1) < 0.1 and s["pressure_drop_peak"] < 0
+
+
+@pytest.mark.parametrize("args, name", [(["--progress", "-1"], "progress"), (["--t-end", "inf"], "t-end"),
+                                        (["--dt", "0"], "dt"), (["--sample", "0"], "sample"),
+                                        (["--model", "solid"], "--model")])
+def test_bad_input(tmp_path, args, name):
+    r = launch([ROOT / "demos" / "bleb.py", "--out", tmp_path, *args])
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0]
