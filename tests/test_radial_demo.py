@@ -160,3 +160,30 @@ def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
     assert "interrupted at step" in err and "Traceback" not in err
     saved = np.load(ck)
     assert int(saved["steps"]) > 0 and np.all(np.isfinite(saved["q"]))
+
+
+def test_sigkill_leaves_the_last_checkpoint_readable(tmp_path):
+    """Killed with SIGKILL while checkpointing often: the checkpoint file is whole, no temporary is left as it."""
+    import signal
+    import time
+
+    ck = tmp_path / "ck.npz"
+    cmd = [sys.executable, str(DEMO), "--N", "32", "--dt", "1e-5", "--t-end", "100", "--checkpoint", str(ck),
+           "--checkpoint-every", "1e-4"]  # a checkpoint every 10 steps
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not ck.exists():
+            time.sleep(0.2)
+        assert ck.exists(), "no checkpoint was written"
+        time.sleep(1.5)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    with np.load(ck) as saved:
+        steps = int(saved["steps"])
+        assert steps > 0 and steps % 10 == 0 and np.all(np.isfinite(saved["q"]))
+    assert sorted(f.name for f in tmp_path.iterdir() if not f.name.startswith(".")) == ["ck.npz"]
