@@ -18,7 +18,6 @@ Targets from the project's issue: ≤ 0.4 ms per step at N = 64; spread and inte
 """
 
 import argparse
-import importlib.util
 import json
 import os
 import resource
@@ -33,10 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def load_demo():
-    spec = importlib.util.spec_from_file_location("radial_relaxation", ROOT / "demos" / "radial_relaxation.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from fem_poroib.cli import load_script
+
+    return load_script(ROOT / "demos" / "radial_relaxation.py")
 
 
 def measure(N, steps, repeats, fft):

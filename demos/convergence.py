@@ -22,14 +22,13 @@
 
 # +
 import csv
-import importlib.util
 import io
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS
 from fem_poroib.io import save_bytes_atomic, save_json_atomic
@@ -41,10 +40,7 @@ PAPER = {"neo-hookean": "rate slightly above 1", "spring": "rate slightly below 
 
 
 def load_radial():
-    spec = importlib.util.spec_from_file_location("radial_relaxation", HERE / "radial_relaxation.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(HERE / "radial_relaxation.py")
 
 
 # -

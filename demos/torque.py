@@ -20,13 +20,12 @@
 #     python3 demos/torque.py [--N 32 64 128] [--t-end 0.5] [--json out/torque.json]
 
 # +
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.io import save_json_atomic
 from fem_poroib.reference import RadialProblem
@@ -37,10 +36,7 @@ MODELS = ("linear", "neo-hookean")
 
 
 def load_radial():
-    spec = importlib.util.spec_from_file_location("radial_relaxation", HERE / "radial_relaxation.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(HERE / "radial_relaxation.py")
 
 
 # -

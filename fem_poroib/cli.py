@@ -14,7 +14,7 @@ from mpi4py import MPI
 
 from .errors import InstabilityError, Interrupted, ParameterError, check
 
-__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer"]
+__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer", "load_script"]
 
 
 def _say(message):
@@ -53,6 +53,18 @@ def quiet_logging():
     root = logging.getLogger()
     if _warnings_and_above not in root.filters:
         root.addFilter(_warnings_and_above)
+
+
+def load_script(path):
+    """Import a demo script as a module (for its ``setup()``), by file path: demos are not a package."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(path)
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def check_writable(path, name, comm=None, folder=False):

@@ -1,6 +1,5 @@
 """The radial relaxation demo (paper Sec. 3): accuracy, MPI parity, command-line behaviour."""
 
-import importlib.util
 import os
 import shutil
 import subprocess
@@ -11,15 +10,14 @@ import numpy as np
 import pytest
 from helpers import launch
 
+from fem_poroib.cli import load_script
+
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "demos" / "radial_relaxation.py"
 
 
 def load_demo():
-    spec = importlib.util.spec_from_file_location("radial_relaxation", DEMO)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(DEMO)
 
 
 def run(args, nproc=1, timeout=600):
