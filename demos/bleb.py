@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_set_argument, check_outputs, printer,
-                            quiet_logging, run_main, scene_overrides)
+from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
+                            check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import save_json_atomic
@@ -37,6 +37,7 @@ from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
 SCENES = {"viscous": HERE / "bleb_viscous.toml", "poroelastic": HERE / "bleb_poroelastic.toml"}
+CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a failed check goes back to the last good one)
 PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 # -
 
@@ -180,9 +181,10 @@ def main(argv=None):
     add_output_arguments(parser, "out/bleb", "fluid, curves, network")
     parser.add_argument("--output-every", dest="output_every", type=float, default=None,
                         help="simulated time between ParaView snapshots (s; a multiple of --sample; default 1 s)")
+    add_integrator_argument(parser)
     add_set_argument(parser)
     args = parser.parse_args(argv)
-    scene = load_scene(SCENES[args.model], scene_overrides(args.set))
+    scene = load_scene(SCENES[args.model], scene_changes(args))
     t_end = scene.time.t_end if args.t_end is None else args.t_end
     dt = scene.time.dt if args.dt is None else args.dt
     check(math.isfinite(t_end) and t_end > 0, "t-end", "final time must be finite and > 0", t_end)
@@ -198,8 +200,8 @@ def main(argv=None):
     say = printer(comm)
     out = check_outputs(args, comm)
     built = build(scene, comm)
-    sim = Simulation(built.system, dt=dt, progress_every=args.progress,
-                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"))
+    sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
+                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"), **scene.time.stepping())
     sim.t_end = t_end
     names = ", ".join(f"{b.name} ({b.structure.n_owned if hasattr(b.structure, 'seg0') else b.structure.n_global})"
                       for b in built.system.bodies)

@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_set_argument, check_outputs, printer,
-                            quiet_logging, run_main, scene_overrides)
+from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
+                            check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
 from fem_poroib.io import save_json_atomic
@@ -44,6 +44,7 @@ from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
 SCENES = {"poroelastic": HERE / "crawl_poroelastic.toml", "elastic": HERE / "crawl_elastic.toml"}
+CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a failed check goes back to the last good one)
 # -
 
 # ## Measurements
@@ -206,9 +207,10 @@ def main(argv=None):
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_output_arguments(parser, "out/crawl", "network, membrane, fluid")
     parser.add_argument("--snapshots", type=int, default=5, help="network snapshots in the figure")
+    add_integrator_argument(parser)
     add_set_argument(parser)
     args = parser.parse_args(argv)
-    scene = load_scene(SCENES[args.model], scene_overrides(args.set))
+    scene = load_scene(SCENES[args.model], scene_changes(args))
     period = scene.adhesions[0].period
     check(math.isfinite(args.periods) and args.periods > 0, "periods", "must be finite and > 0", args.periods)
     t_end = args.periods * period
@@ -229,14 +231,14 @@ def main(argv=None):
     say = printer(comm)
     out = check_outputs(args, comm)
     built = build(scene, comm)
-    sim = Simulation(built.system, dt=dt, progress_every=args.progress,
-                     failure_path=str(out / f"crawl_{args.model}.last_good.npz"))
+    sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
+                     failure_path=str(out / f"crawl_{args.model}.last_good.npz"), **scene.time.stepping())
     sim.t_end = t_end
     net = built.structures["cytoskeleton"]
     stable = f" (estimated stable dt {sim.dt_stable:.3g})" if sim.dt_stable else ""
     say(f"{scene.name}: network {net.n_global} nodes" + "".join(f", {c.name} {built.structures[c.name].n} points"
                                                                for c in scene.curves)
-        + f"; dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
+        + f"; {integrator_label(sim)}, dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
         f"(forward Euler on the adhesion points alone would need dt < {built.structures['adhesion'].stable_dt():.2g} s)")
     recorder = Recorder(built)
     recorder.sample(0.0)
@@ -268,10 +270,10 @@ def main(argv=None):
         if outputs:
             outputs.close()
     summary = recorder.summary(period)
-    timers = built.system.timers
     summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
                    measured_wall_s=time.perf_counter() - wall0, period_s=period, t_end=sim.t,
-                   ms_per_step={k: 1e3 * v / max(built.system.evaluations, 1) for k, v in timers.items()})
+                   ms_per_step=sim.ms_per_step(), integrator=sim.integrator.name,
+                   stages=getattr(sim.integrator, "stages", 1))
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
         f"mean |T| {summary['mean_abs_traction']:.4g} pN/µm "

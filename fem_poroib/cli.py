@@ -203,6 +203,27 @@ def scene_overrides(items):
     return pairs
 
 
+def add_integrator_argument(parser):
+    from .integrators import INTEGRATORS
+
+    parser.add_argument("--integrator", choices=list(INTEGRATORS), default=None,
+                        help="time integrator (default: the scene's time.integrator)")
+
+
+def scene_changes(args):
+    """The scene overrides of ``--set`` and of ``--integrator`` (if the parser has it and it was given)."""
+    changes = list(args.set)
+    if getattr(args, "integrator", None):
+        changes.append(f'time.integrator="{args.integrator}"')
+    return scene_overrides(changes)
+
+
+def integrator_label(sim):
+    """``rkc2 (12 stages)`` or ``explicit-euler``: what a run's log line says about its integrator."""
+    stages = getattr(sim.integrator, "stages", None)
+    return sim.integrator.name + (f" ({stages} stages)" if stages else "")
+
+
 def add_set_argument(parser):
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
@@ -242,7 +263,7 @@ def _run(args):
     for line in describe(built):
         say(line)
     sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint, progress_every=args.progress,
-                     failure_path=checkpoint[:-4] + ".last_good.npz")
+                     failure_path=checkpoint[:-4] + ".last_good.npz", **scene.time.stepping())
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")
@@ -253,8 +274,7 @@ def _run(args):
     with sim.interruptible():
         sim.advance_to(t_end)
     sim.checkpoint(checkpoint)
-    timers = built.system.timers
-    per = {k: 1e3 * v / max(built.system.evaluations, 1) for k, v in timers.items()}
+    per = sim.ms_per_step()
     say(f"done: t = {sim.t:.6g}, {sim.step_count} steps, {sim.wall:.2f} s in the stepping loop "
         f"({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); ms per step: "
         + ", ".join(f"{k} {v:.3f}" for k, v in per.items()) + f"; final state in {checkpoint}")

@@ -28,6 +28,8 @@ __all__ = [
     "cell_dofs",
     "model_to_mesh",
     "create_mesh",
+    "create_matrix",
+    "assemble_matrix_into",
 ]
 
 
@@ -125,3 +127,20 @@ def create_mesh(comm, cells, x, gdim):
     cells = np.ascontiguousarray(cells, dtype=np.int64)
     x = np.ascontiguousarray(x[:, :gdim], dtype=np.float64)
     return dolfinx.mesh.create_mesh(comm, cells, x, _ufl_domain(gdim))
+
+
+def create_matrix(compiled_form):
+    """A PETSc matrix with the sparsity of a bilinear form (``dolfinx.fem.petsc.create_matrix`` in both)."""
+    import dolfinx.fem.petsc
+
+    return dolfinx.fem.petsc.create_matrix(compiled_form)
+
+
+def assemble_matrix_into(A, compiled_form):
+    """Zero ``A`` and assemble a bilinear form into it (no boundary conditions); ``A`` is assembled after."""
+    import dolfinx.fem.petsc
+
+    A.zeroEntries()
+    dolfinx.fem.petsc.assemble_matrix(A, compiled_form)
+    A.assemble()
+    return A

@@ -130,8 +130,10 @@ class EnergyForce:
         self.acts_on = network
         self.energy_ufl = energy_ufl
         q = network.q
-        self.force_form = compat.form(-ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V)))
+        self.force_ufl = -ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V))
+        self.force_form = compat.form(self.force_ufl)
         self._energy_form = None
+        self._stiffness_form = None
         self._work = fem.Function(network.V)
         self._array = self._work.x.array
         d = network.dim
@@ -145,6 +147,18 @@ class EnergyForce:
         if self._parallel:
             compat.scatter_reverse_add(self._work.x)
         return self._owned
+
+    @property
+    def latest(self):
+        """The owned nodal forces of the last ``compute()`` (the same buffer it returned)."""
+        return self._owned
+
+    def stiffness_form(self):
+        """The energy's Hessian d²E/dq² as a compiled bilinear form (compiled on first use only)."""
+        if self._stiffness_form is None:
+            du = ufl.TrialFunction(self.network.V)
+            self._stiffness_form = compat.form(-ufl.derivative(self.force_ufl, self.network.q, du))
+        return self._stiffness_form
 
     def energy(self):
         """Total elastic energy E (collective)."""

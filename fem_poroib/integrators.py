@@ -20,7 +20,7 @@ from .io import save_npz_atomic
 
 _INTERRUPT_CHECK = 10  # steps between the ranks' common look at the interrupt flag
 
-__all__ = ["Integrator", "FractionalStepEuler", "INTEGRATORS", "get_integrator", "nice_dt", "Simulation"]
+__all__ = ["Integrator", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "INTEGRATORS", "get_integrator", "nice_dt", "Simulation"]
 
 
 class Integrator:
@@ -51,7 +51,190 @@ class FractionalStepEuler(Integrator):
         self.system.apply(dt, self.system.velocities())
 
 
-INTEGRATORS = {cls.name: cls for cls in (FractionalStepEuler,)}
+class Heun(Integrator):
+    """Heun's method (explicit trapezoid, the two-stage strong-stability-preserving RK2):
+    X* = Xⁿ + Δt V(Xⁿ, tⁿ),  Xⁿ⁺¹ = Xⁿ + Δt/2 (V(Xⁿ, tⁿ) + V(X*, tⁿ⁺¹)).  Second order, two
+    evaluations per step, stable for Δt ρ ≤ 2 on a real negative spectrum (as explicit Euler)."""
+
+    name = "heun"
+    citation = "Shu & Osher, J. Comput. Phys. 77 (1988); Gottlieb, Shu & Tadmor, SIAM Rev. 43 (2001)"
+
+    def stability_limit(self, rho):
+        return 2.0 / rho
+
+    def step(self, dt):
+        system = self.system
+        clock = system.clock
+        t0 = time.perf_counter()
+        X0 = [x.copy() for x in system.owned_states()]
+        system.begin_step()
+        system.timers["update"] += time.perf_counter() - t0
+        V0 = [v.copy() for v in system.velocities()]
+        t1 = time.perf_counter()
+        for x, v in zip(system.owned_states(), V0):
+            x += dt * v
+        system.sync()
+        t_start = clock.t
+        clock.t = t_start + dt
+        system.stage(dt)
+        system.timers["update"] += time.perf_counter() - t1
+        V1 = system.velocities()
+        t2 = time.perf_counter()
+        for x, x0, v0, v1 in zip(system.owned_states(), X0, V0, V1):
+            np.add(v0, v1, out=v0)
+            v0 *= 0.5 * dt
+            np.add(x0, v0, out=x)
+        system.sync()
+        clock.t = t_start
+        system.finish_step(dt)
+        system.timers["update"] += time.perf_counter() - t2
+
+
+def chebyshev(s, w):
+    """T_j(w), T_j'(w), T_j''(w) for j = 0..s (three-term recurrences)."""
+    T, dT, d2T = np.zeros(s + 1), np.zeros(s + 1), np.zeros(s + 1)
+    T[0], T[1], dT[1] = 1.0, w, 1.0
+    for j in range(2, s + 1):
+        T[j] = 2 * w * T[j - 1] - T[j - 2]
+        dT[j] = 2 * T[j - 1] + 2 * w * dT[j - 1] - dT[j - 2]
+        d2T[j] = 4 * dT[j - 1] + 2 * w * d2T[j - 1] - d2T[j - 2]
+    return T, dT, d2T
+
+
+def rkc_coefficients(s, damping=2.0 / 13.0):
+    """The s-stage second-order Runge–Kutta–Chebyshev scheme (Sommeijer, Shampine & Verwer 1998).
+
+    Returns (mu, nu, mu_t, gamma_t, c, beta): stage j (2 ≤ j ≤ s) is
+    Yⱼ = (1 − μⱼ − νⱼ) Y₀ + μⱼ Yⱼ₋₁ + νⱼ Yⱼ₋₂ + μ̃ⱼ Δt F(Yⱼ₋₁, tⁿ + cⱼ₋₁Δt) + γ̃ⱼ Δt F(Y₀, tⁿ),
+    Y₁ = Y₀ + μ̃₁ Δt F(Y₀, tⁿ); β is the length of the real stability interval [−β, 0]
+    (≈ 0.653 s² with the damping ε = 2/13).
+    """
+    check(is_integer(s) and s >= 2, "stages", "the second-order Chebyshev scheme needs at least 2 stages", s)
+    w0 = 1.0 + damping / s**2
+    T, dT, d2T = chebyshev(s, w0)
+    w1 = dT[s] / d2T[s]
+    b = np.empty(s + 1)
+    b[2:] = d2T[2:] / dT[2:] ** 2
+    b[0] = b[1] = b[2]
+    a = 1.0 - b * T
+    c = np.empty(s + 1)
+    c[2:] = w1 * d2T[2:] / dT[2:]
+    c[1] = c[2] / dT[2]
+    c[0] = 0.0
+    mu, nu, mu_t, gamma_t = (np.zeros(s + 1) for _ in range(4))
+    mu_t[1] = b[1] * w1
+    for j in range(2, s + 1):
+        mu[j] = 2 * w0 * b[j] / b[j - 1]
+        nu[j] = -b[j] / b[j - 2]
+        mu_t[j] = 2 * w1 * b[j] / b[j - 1]
+        gamma_t[j] = -a[j - 1] * mu_t[j]
+    return mu, nu, mu_t, gamma_t, c, (1.0 + w0) / w1
+
+
+class RungeKuttaChebyshev(Integrator):
+    """Second-order Runge–Kutta–Chebyshev (RKC2): an explicit scheme whose real stability interval
+    grows as the square of its stage count, for stiff dissipative problems.
+
+    The linearised poroelastic system has a real non-positive spectrum (mobility times stiffness:
+    the drags and the Stokes operator S*GS are symmetric positive semi-definite, the stiffness is
+    the energy's Hessian), which is the case these schemes are built for: with s stages a step may
+    be ≈ 0.65 s² / ρ long for s force evaluations, against 2/ρ for one with explicit Euler.  The
+    stage count follows from Δt and the spectral radius ρ (``prepare``), with a margin, unless
+    given.  Exact parts (adhesion points) are advanced once per step over the bodies' motion from
+    the step's start to its end, as with explicit Euler.
+    """
+
+    name = "rkc2"
+    citation = "Sommeijer, Shampine & Verwer, J. Comput. Appl. Math. 88 (1998); Verwer, J. Comput. Phys. 201 (2004)"
+    margin = 0.8  # the stages give Δt ρ ≤ margin · β(s)
+
+    def __init__(self, system, stages=None, damping=2.0 / 13.0):
+        super().__init__(system)
+        self.damping = damping
+        self.stages = None
+        self.fixed = stages is not None  # given stages are kept; else they follow Δt ρ
+        if stages is not None:
+            self.set_stages(stages)
+
+    def set_stages(self, s):
+        self.mu, self.nu, self.mu_t, self.gamma_t, self.c, self.beta = rkc_coefficients(s, self.damping)
+        self.stages = int(s)
+
+    def stages_for(self, dt, rho):
+        """The fewest stages (≥ 2) whose stability interval covers Δt ρ with the margin."""
+        need = dt * rho / self.margin
+        s = max(2, math.ceil(math.sqrt(need / 0.65)) - 1)
+        while rkc_coefficients(s, self.damping)[-1] < need:
+            s += 1
+        return s
+
+    def prepare(self, dt, rho, fixed=False):
+        """Choose the stages for Δt and ρ (unless given at construction: ``fixed``); True if they changed."""
+        if fixed and self.stages is not None:
+            return False
+        s = self.stages_for(dt, rho)
+        if s == self.stages:
+            return False
+        self.set_stages(s)
+        return True
+
+    def state(self):
+        """What a checkpoint must hold to continue identically: the stage count."""
+        return {"stages": self.stages}
+
+    def set_state(self, data):
+        if "stages" in data:
+            self.set_stages(int(data["stages"]))
+
+    def stability_limit(self, rho):
+        check(self.stages is not None, "dt", "rkc2 takes its stage count from the time step: give dt (or stages)",
+              None)
+        return self.beta / rho
+
+    def step(self, dt):
+        check(self.stages is not None, "stages", "rkc2 has no stage count yet (Simulation calls prepare)", None)
+        system = self.system
+        clock = system.clock
+        timers = system.timers
+        t_start = clock.t
+        tick = time.perf_counter()
+        states = system.owned_states()
+        Y0 = [x.copy() for x in states]
+        system.begin_step()
+        timers["update"] += time.perf_counter() - tick
+        F0 = [v.copy() for v in system.velocities()]
+        tick = time.perf_counter()
+        prev2 = [y.copy() for y in Y0]  # Yⱼ₋₂
+        prev1 = [y0 + (self.mu_t[1] * dt) * f0 for y0, f0 in zip(Y0, F0)]  # Yⱼ₋₁ = Y₁
+        for x, y in zip(states, prev1):
+            x[:] = y
+        system.sync()
+        timers["update"] += time.perf_counter() - tick
+        for j in range(2, self.stages + 1):
+            clock.t = t_start + self.c[j - 1] * dt
+            system.stage(self.c[j - 1] * dt)
+            F = system.velocities()
+            tick = time.perf_counter()
+            mu, nu = self.mu[j], self.nu[j]
+            a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
+            for i, x in enumerate(states):
+                new = prev2[i]  # overwritten with Yⱼ
+                new *= nu
+                new += mu * prev1[i]
+                new += a0 * Y0[i]
+                new += b1 * F[i]
+                new += b2 * F0[i]
+                prev2[i], prev1[i] = prev1[i], new
+                x[:] = new
+            system.sync()
+            timers["update"] += time.perf_counter() - tick
+        clock.t = t_start
+        system.finish_step(dt)
+
+
+from .implicit import BackwardEuler, SDIRK2  # noqa: E402  (the implicit ones: Newton on the UFL Hessian)
+
+INTEGRATORS = {cls.name: cls for cls in (FractionalStepEuler, Heun, RungeKuttaChebyshev, BackwardEuler, SDIRK2)}
 
 
 def get_integrator(name):
@@ -95,10 +278,12 @@ class Simulation:
     """
 
     def __init__(self, system, integrator="explicit-euler", dt=None, safety=0.5, failure_path=None,
-                 metadata=None, checkpoint_path=None, checkpoint_every=0, progress_every=0.0):
+                 metadata=None, checkpoint_path=None, checkpoint_every=0, progress_every=0.0, check_every=1,
+                 initial_layer=0.0, stages_every=0.0):
         self.system = system
         self.integrator = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
         self.step_count = 0
+        self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
         self.t0 = 0.0
         self.failure_path = failure_path
         self.metadata = dict(metadata or {})  # written into every checkpoint
@@ -108,6 +293,14 @@ class Simulation:
               "a checkpoint file is needed to checkpoint every few steps", checkpoint_path)
         check(is_real(progress_every) and progress_every >= 0, "progress",
               "seconds between progress lines must be finite and >= 0 (0: none)", progress_every)
+        check(is_integer(check_every) and check_every >= 1, "check-every",
+              "must be a whole number of steps >= 1", check_every)
+        check(is_real(initial_layer) and initial_layer >= 0, "initial_layer",
+              "must be a simulated time >= 0 (0: none)", initial_layer)
+        check(is_real(stages_every) and stages_every >= 0, "stages_every",
+              "must be a simulated time >= 0 (0: the stages are chosen once)", stages_every)
+        self.initial_layer = float(initial_layer)
+        self.check_every = int(check_every)
         self.checkpoint_path = checkpoint_path
         self.checkpoint_every = int(checkpoint_every)
         self.progress_every = float(progress_every)
@@ -119,15 +312,27 @@ class Simulation:
         problem = system.state_check()
         check(problem is None, "initial state", "structures must start finite, with no inverted element", problem)
         self.dt_stable = None
+        self.rho = None  # spectral radius of the linearised system, when estimated
         if dt is None:
             self.dt_stable = self.estimate_stable_dt()
             check(0.0 < self.dt_stable < math.inf, "dt",
                   "could not estimate a stable time step (check the moduli, drag and viscosity, or give dt)",
                   self.dt_stable)
             dt = nice_dt(safety * self.dt_stable)
-        check(dt > 0 and math.isfinite(dt), "dt", "time step must be finite and > 0", dt)
+        check(is_real(dt) and dt > 0, "dt", "time step must be finite and > 0", dt)
         self.dt = float(dt)
-        self._prev = system.copy_state()
+        if hasattr(self.integrator, "prepare"):  # a scheme whose stages follow from Δt ρ
+            if self.rho is None:
+                self.rho = self.system.spectral_radius()
+            check(0.0 < self.rho < math.inf, "dt", "could not estimate the spectral radius the stages need",
+                  self.rho)
+            self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
+        # re-estimate ρ (and the stages) every stages_every of simulated time, as the state stiffens
+        self.stages_every = (max(1, round(stages_every / self.dt))
+                             if stages_every and hasattr(self.integrator, "prepare") else 0)
+        self._layer_substeps = None
+        self._prev = system.copy_state()  # the last checked state, at step _prev_step
+        self._prev_step = 0
         self.warm_up()
 
     def warm_up(self):
@@ -136,12 +341,44 @@ class Simulation:
         self.system.state_check()
         self.system.reset_timers()
 
+    def ms_per_step(self):
+        """Milliseconds per step in each phase of the system's timers, over the steps this object took."""
+        return {k: 1e3 * v / max(self.steps_run, 1) for k, v in self.system.timers.items()}
+
     @property
     def t(self):
         return self.t0 + self.step_count * self.dt
 
+    def _layer_step(self, dt):
+        """A step inside the initial layer: explicit Euler substeps at 0.8 of its stable step.
+
+        Forces that switch on at t = 0 (the crawling cell's contraction) excite the fastest modes;
+        a scheme that damps them only weakly (rkc2) or at large Δt carries the error of that layer
+        for the rest of the run.  Inside ``initial_layer`` each step is cut into Euler substeps
+        below 2/ρ (ρ estimated once at the start), which resolves the layer.
+        """
+        system = self.system
+        if self._layer_substeps is None:
+            if self.rho is None:
+                self.rho = system.spectral_radius()
+            self._layer_substeps = max(1, math.ceil(dt * self.rho / (0.8 * 2.0)))
+        m = self._layer_substeps
+        t0 = system.clock.t
+        for k in range(m):
+            system.clock.t = t0 + k * dt / m
+            system.apply(dt / m, system.velocities())
+        system.clock.t = t0
+
+    def _update_stages(self):
+        """Re-estimate ρ at the current state and let the integrator pick its stages (timers untouched)."""
+        timers, evaluations = dict(self.system.timers), self.system.evaluations
+        self.rho = self.system.spectral_radius()
+        self.system.timers, self.system.evaluations = timers, evaluations
+        self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
+
     def estimate_stable_dt(self):
-        return self.integrator.stability_limit(self.system.spectral_radius())
+        self.rho = self.system.spectral_radius()
+        return self.integrator.stability_limit(self.rho)
 
     # --- stepping ---------------------------------------------------------------------------
     def advance(self, n_steps):
@@ -151,24 +388,38 @@ class Simulation:
         prev = self._prev
         arrays = system.state_arrays()
         step = self.integrator.step
+        every = self.check_every
         t_start = time.perf_counter()
         if self._progress_mark is None:
             self._progress_mark = (t_start, self.step_count)
-        for _ in range(int(n_steps)):
-            for saved, current in zip(prev, arrays):
-                saved[:] = current
-            system.clock.t = self.t
-            step(self.dt)
+        n_steps = int(n_steps)
+        for i in range(n_steps):
+            t = self.t
+            system.clock.t = t
+            if t < self.initial_layer - 1e-9 * self.dt:
+                self._layer_step(self.dt)
+            else:
+                if self.stages_every and self.step_count % self.stages_every == 0 and self.step_count:
+                    self._update_stages()
+                step(self.dt)
             self.step_count += 1
-            problem = system.state_check()
-            if problem is not None:
-                self.wall += time.perf_counter() - t_start
-                self._fail(problem)
-            if self.checkpoint_every and self.step_count % self.checkpoint_every == 0:
+            self.steps_run += 1
+            checkpoint_due = self.checkpoint_every and self.step_count % self.checkpoint_every == 0
+            interrupted = self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm)
+            if (self.step_count - self._prev_step >= every or i == n_steps - 1 or checkpoint_due
+                    or interrupted):  # nothing unchecked is ever written or handed back
+                problem = system.state_check()
+                if problem is not None:
+                    self.wall += time.perf_counter() - t_start
+                    self._fail(problem)
+                for saved, current in zip(prev, arrays):
+                    saved[:] = current
+                self._prev_step = self.step_count
+            if checkpoint_due:
                 t_io = time.perf_counter()
                 self.checkpoint(self.checkpoint_path)
                 t_start += time.perf_counter() - t_io  # writing is not stepping: keep it out of wall
-            if self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm):
+            if interrupted:
                 self.wall += time.perf_counter() - t_start
                 path = self.checkpoint_path or self.failure_path
                 if path is not None:
@@ -231,8 +482,9 @@ class Simulation:
         """Write the whole state to ``path`` (.npz, atomically, from rank 0; collective)."""
         state = self.system.gather_state()
         if state is not None:
+            integrator_state = getattr(self.integrator, "state", dict)()
             state.update(t=self.t, t0=self.t0, steps=self.step_count, dt=self.dt, integrator=self.integrator.name,
-                         **self.metadata, **extra)
+                         **{f"integrator__{k}": v for k, v in integrator_state.items()}, **self.metadata, **extra)
             save_npz_atomic(path, **state)
         return path
 
@@ -256,17 +508,22 @@ class Simulation:
             raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
                                  f"not {self.integrator.name}", str(path))
         self.system.restore_state(data)
+        if hasattr(self.integrator, "set_state"):
+            prefix = "integrator__"
+            self.integrator.set_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)})
         self.dt = float(data["dt"])
         self.t0 = float(data["t0"])
         self.step_count = int(data["steps"])
         self.system.clock.t = self.t
         self._prev = self.system.copy_state()
+        self._prev_step = self.step_count
 
     # --- failure ----------------------------------------------------------------------------
     def _fail(self, what):
         bad_step, bad_t = self.step_count, self.t
+        first_unchecked = self._prev_step + 1
         self.system.set_state(self._prev)
-        self.step_count -= 1
+        self.step_count = self._prev_step
         where = "not written (no output file given)"
         if self.failure_path is not None:
             self.checkpoint(self.failure_path)
@@ -276,7 +533,10 @@ class Simulation:
         except Exception:  # the last good state may itself be nearly singular
             dt_est = "unknown"
         raise InstabilityError(
-            f"unstable at step {bad_step} (t = {bad_t:.6g}): {what}; likely cause: time step dt = {self.dt:.3g} "
+            f"unstable at step {bad_step} (t = {bad_t:.6g})"
+            + (f" (found by the check every {self.check_every} steps; step {first_unchecked - 1} was the last "
+               "checked good one)" if bad_step > first_unchecked else "")
+            + f": {what}; likely cause: time step dt = {self.dt:.3g} "
             f"above the stability limit (estimated largest stable dt at the last good state: {dt_est}) "
             f"or a force too large for the mesh; last good state (step {self.step_count}, t = {self.t:.6g}): {where}"
         )

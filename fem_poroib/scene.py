@@ -30,6 +30,8 @@ and its line in the file::
     [time]
     t_end = 20.0
     dt = 5e-5
+    integrator = "explicit-euler"  # or heun, rkc2, backward-euler, sdirk2 (fem_poroib.integrators)
+    initial_layer = 0.0            # the first seconds in explicit Euler substeps (forces switched on at t = 0)
 """
 
 import math
@@ -232,12 +234,25 @@ class LinkSpec:
 class TimeSpec:
     t_end: float
     dt: float = None
+    integrator: str = "explicit-euler"  # a name in fem_poroib.integrators.INTEGRATORS
+    initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
+    stages_every: float = 0.0  # rkc2: simulated time between re-estimates of ρ and the stages (0: once)
 
     def __post_init__(self):
+        from .integrators import INTEGRATORS
+
         _positive("time.t_end", self.t_end)
+        _positive("time.initial_layer", self.initial_layer, allow_zero=True)
+        _positive("time.stages_every", self.stages_every, allow_zero=True)
         if self.dt is not None:
             _positive("time.dt", self.dt)
             check(self.dt <= self.t_end, "time.dt", "must be <= time.t_end", self.dt)
+        check(self.integrator in INTEGRATORS, "time.integrator", f"must be one of {', '.join(INTEGRATORS)}",
+              self.integrator)
+
+    def stepping(self):
+        """The :class:`~fem_poroib.integrators.Simulation` keywords this table sets (all but dt)."""
+        return {"integrator": self.integrator, "initial_layer": self.initial_layer, "stages_every": self.stages_every}
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ import math
 
 import numba
 import numpy as np
+from mpi4py import MPI
 
 from .errors import ParameterError, check, is_real
 
@@ -54,9 +55,10 @@ def _exact_update(Xa, Xn0, Xn1, rate, dt):
 def _exact_update_body(Xa, Xn0, Xn1, cos_kx, sin_kx, cos_wt, sin_wt, half_A, epsilon, k, dt):
     """:func:`_exact_update` with r = k/ζ, ζ = (A/2)(cos(κx − ωt) + 1) + ε from cos κx, sin κx."""
     for i in range(Xa.shape[0]):
-        r = k / (half_A * (cos_kx[i] * cos_wt + sin_kx[i] * sin_wt + 1.0) + epsilon)
-        decay = math.exp(-r * dt)
-        gain = -math.expm1(-r * dt) / r
+        zeta = half_A * (cos_kx[i] * cos_wt + sin_kx[i] * sin_wt + 1.0) + epsilon
+        grow = -math.expm1(-k * dt / zeta)  # 1 − e^{−rΔt}, r = k/ζ: one transcendental per point
+        decay = 1.0 - grow
+        gain = grow * zeta / k
         for c in range(Xa.shape[1]):
             V = (Xn1[i, c] - Xn0[i, c]) / dt
             Xa[i, c] = Xn1[i, c] + (Xa[i, c] - Xn0[i, c]) * decay - V * gain
@@ -87,6 +89,8 @@ class Adhesions:
         self.frame, self.update, self.axis = frame, update, int(axis)
         self.X = np.array(network.X, dtype=np.float64)  # each point starts under its node
         self._Xn0 = np.empty_like(self.X)
+        self._X0 = np.empty_like(self.X)  # the points at the step's start
+        self._staged = False
         self._Xn = np.empty_like(self.X)
         self._kw = self.k * network.dA[:, None]
         x = network.s[:, self.axis]
@@ -114,8 +118,27 @@ class Adhesions:
     # --- the update over one step ------------------------------------------------------------
     def begin_step(self):
         self.network.positions_into(self._Xn0)
+        self._X0[:] = self.X
+
+    def stage(self, tau, t):
+        """The points at time t + τ within a step, given the network's current (stage) positions.
+
+        A multi-stage integrator evaluates forces at intermediate states; the points there are the
+        exact update from the step's start over τ (the network moving linearly to its stage
+        position), so the stiff spring never sees a gap the points would have closed.
+        """
+        self.X[:] = self._X0
+        self._staged = True
+        if tau > 0:
+            self._advance(tau, t)
 
     def finish_step(self, dt, t):
+        if self._staged:  # a stage moved the points: start again from the step's start
+            self.X[:] = self._X0
+            self._staged = False
+        self._advance(dt, t)
+
+    def _advance(self, dt, t):
         Xn = self.network.positions_into(self._Xn)
         if self.update == "explicit":
             rate = self.k / self.zeta(t)
@@ -143,8 +166,6 @@ class Adhesions:
     owned_state = local_state
 
     def state_check(self):
-        from mpi4py import MPI
-
         bad = int(not math.isfinite(float(self.X.sum())))  # a NaN or an Inf anywhere makes the sum NaN or Inf
         comm = self.network.comm
         if comm.size > 1:

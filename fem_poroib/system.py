@@ -196,17 +196,41 @@ class ImmersedSystem:
         return self._Fspread
 
     def apply(self, dt, velocities):
-        """X ← X + Δt V for every body (the integrators' update), then the exact parts over the step."""
+        """X ← X + Δt V for every body (the one-stage integrators' update), then the exact parts over the step."""
         t0 = time.perf_counter()
-        for part in self.exact:
-            part.begin_step()
+        self.begin_step()
         for b, V in zip(self.bodies, velocities):
             state = b.structure.owned_state  # a view: updated in place
             state += dt * V
             b.structure.sync()
-        for part in self.exact:
-            part.finish_step(dt, self.clock.t)
+        self.finish_step(dt)
         self.timers["update"] += time.perf_counter() - t0
+
+    # --- hooks for multi-stage integrators ----------------------------------------------------
+    def owned_states(self):
+        """Every body's owned state (views): what an integrator combines between stages."""
+        return [b.structure.owned_state for b in self.bodies]
+
+    def sync(self):
+        """Bring ghost copies up to date after the owned states were written."""
+        for b in self.bodies:
+            b.structure.sync()
+
+    def begin_step(self):
+        """Mark the start of a step for the exact parts (they see the bodies' motion over it)."""
+        self._t_step = self.clock.t
+        for part in self.exact:
+            part.begin_step()
+
+    def stage(self, tau):
+        """Bring the exact parts to time τ into the step, given the bodies' current (stage) state."""
+        for part in self.exact:
+            part.stage(tau, self._t_step)
+
+    def finish_step(self, dt):
+        """Advance the exact parts over the step just taken (from the state at :meth:`begin_step`)."""
+        for part in self.exact:
+            part.finish_step(dt, self._t_step)
 
     def pressure(self):
         """Eulerian velocity and pressure for the current state (the pressure is computed on request only)."""

@@ -7,7 +7,8 @@ from mpi4py import MPI
 from fem_poroib import meshes
 from fem_poroib.errors import InstabilityError, ParameterError
 from fem_poroib.forces import HyperelasticForce, neo_hookean
-from fem_poroib.integrators import INTEGRATORS, Simulation, get_integrator, nice_dt
+from fem_poroib.integrators import (INTEGRATORS, RungeKuttaChebyshev, Simulation, get_integrator, nice_dt,
+                                    rkc_coefficients)
 from fem_poroib.structures import Network
 from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
@@ -111,3 +112,114 @@ def test_restart_refuses_another_network(tmp_path):
         Simulation(other, dt=1e-4).restore(tmp_path / "c.npz")
     with pytest.raises(ParameterError, match="restart: not a readable checkpoint"):
         Simulation(other, dt=1e-4).restore(tmp_path / "missing.npz")
+
+
+# --- the multi-stage explicit schemes -----------------------------------------------------------------
+
+def _rkc_amplification(s, z):
+    """R(z) of the s-stage RKC2 recurrences applied to y' = z y, y(0) = 1 (Δt = 1)."""
+    mu, nu, mu_t, gamma_t, c, beta = rkc_coefficients(s)
+    y0 = 1.0
+    prev2, prev1 = y0, y0 + mu_t[1] * z * y0
+    for j in range(2, s + 1):
+        prev2, prev1 = prev1, (1 - mu[j] - nu[j]) * y0 + mu[j] * prev1 + nu[j] * prev2 + mu_t[j] * z * prev1 \
+            + gamma_t[j] * z * y0
+    return prev1
+
+
+@pytest.mark.parametrize("s", [2, 3, 7, 15, 40])
+def test_rkc_stability_interval(s):
+    """|R(z)| ≤ 1 on [−β(s), 0], β ≈ 0.65 s², exceeded at −1.5β; R matches e^z to second order."""
+    beta = rkc_coefficients(s)[-1]
+    assert 0.49 * s**2 <= beta <= 0.66 * s**2
+    z = np.linspace(-beta, 0.0, 4001)
+    assert np.abs(_rkc_amplification(s, z)).max() <= 1.0 + 1e-10
+    assert abs(_rkc_amplification(s, -1.5 * beta)) > 1.0  # β is where T_s leaves [-1, 1]: a lower bound
+    for h in (1e-2, 5e-3):  # local error O(h³)
+        assert abs(_rkc_amplification(s, -h) - np.exp(-h)) < 0.5 * h**3
+
+
+def _errors(name, factors, fluid=False, T_factor=40, **kw):
+    system = build(fluid=fluid)
+    q0 = system.network.q_local.copy()
+    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+
+    def run(integrator, dt):
+        system.network.q_local[:] = q0
+        if callable(integrator):  # a class with options
+            integrator = integrator(system)
+        sim = Simulation(system, integrator=integrator, dt=dt, **kw)
+        sim.advance_to(T_factor * dt_e)
+        assert abs(sim.t - T_factor * dt_e) < 1e-9 * sim.t
+        return system.network.q_owned.copy()
+
+    ref = run("heun", dt_e / 64)
+    scale = np.abs(ref).max()
+    return [np.abs(run(name, f * dt_e) - ref).max() / scale for f in factors]
+
+
+@pytest.mark.parametrize("name,factors", [("heun", (0.5, 0.25)), ("rkc2", (0.5, 0.25)), ("rkc2-6", (0.5, 0.25))])
+def test_explicit_second_order(name, factors):
+    """Second order in Δt on the drag-relaxing disk (below the stiff modes' time scale)."""
+    if name == "rkc2-6":
+        name = lambda system: RungeKuttaChebyshev(system, stages=6)  # noqa: E731
+    e1, e2 = _errors(name, factors)
+    assert 3.5 < e1 / e2 < 4.6, (e1, e2)
+
+
+def test_rkc_stages_follow_dt_and_stay_stable():
+    """At 50x forward Euler's limit rkc2 takes ~sqrt(50·2/(0.65·0.8)) stages and the relaxation stays bounded."""
+    system = build(fluid=True)
+    q0 = np.abs(system.network.q_owned).max()
+    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    sim = Simulation(system, integrator="rkc2", dt=50 * dt_e)
+    assert 12 <= sim.integrator.stages <= 16
+    assert sim.integrator.beta * sim.integrator.margin >= 50 * dt_e * sim.rho
+    sim.advance(40)
+    assert np.abs(system.network.q_owned).max() < q0  # decays
+
+
+def test_rkc_needs_dt():
+    with pytest.raises(ParameterError, match="dt: rkc2 takes its stage count from the time step"):
+        Simulation(build(fluid=False), integrator="rkc2")
+
+
+def test_initial_layer_is_substepped():
+    system = build(fluid=False)
+    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    sim = Simulation(system, integrator="rkc2", dt=10 * dt_e, initial_layer=30 * dt_e)
+    s = sim.integrator.stages
+    system.reset_timers()
+    sim.advance(5)  # 3 layer steps of ceil(10/0.8) Euler substeps, then 2 rkc2 steps of s stages
+    assert system.evaluations == 3 * 13 + 2 * s
+
+
+def test_rkc_restart_keeps_stages(tmp_path):
+    """The stage count is part of the checkpoint (it may have been re-estimated during the run)."""
+    system = build(fluid=False)
+    q0 = system.network.q_local.copy()
+    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    sim = Simulation(system, integrator="rkc2", dt=20 * dt_e, stages_every=40 * dt_e)
+    sim.integrator.set_stages(sim.integrator.stages + 3)  # as if a re-estimate had raised them
+    sim.advance(1)
+    sim.checkpoint(tmp_path / "c.npz")
+    saved = sim.integrator.stages
+    sim.advance(4)  # re-estimates at steps 2 and 4 bring the stages back down
+    straight = system.network.q_local.copy()
+    system.network.q_local[:] = q0
+    again = Simulation(system, integrator="rkc2", dt=20 * dt_e, stages_every=40 * dt_e)
+    again.restore(tmp_path / "c.npz")
+    assert again.integrator.stages == saved
+    again.advance(4)
+    assert np.array_equal(system.network.q_local, straight)
+
+
+def test_sparse_checks_restore_the_last_checked_state(tmp_path):
+    """With check_every = 10 a blow-up is found at a check and the run goes back to the last good check."""
+    system = build(fluid=True)
+    sim = Simulation(system, dt=2e-3, check_every=7, failure_path=tmp_path / "bad.npz")
+    with pytest.raises(InstabilityError, match=r"unstable at step \d+ .*the check every 7 steps; step \d+ was the last "
+                                               r"checked good one.*last good state \(step \d+"):
+        sim.advance(10_000)
+    assert sim.step_count > 0 and sim.step_count % 7 == 0 and np.all(np.isfinite(system.network.q_owned))
+    assert system.state_check() is None

@@ -1,0 +1,302 @@
+"""Implicit time stepping of a network's elastic force: Newton's method on the UFL Hessian, via PETSc.
+
+The stiffness of the explicit scheme (paper, Conclusions) is the network's elasticity acting
+through its own drag: dX/dt ∋ F̃_E(X)/(ξ w), with rates up to ≈ (2μ_E + λ_E)/(ξ h²).  The
+integrators here split every body's velocity as
+
+    V(Y) = f_I(Y) + f_X(Y),    f_I = F̃_E(Y)/(ξ w) on the network,  f_X = the rest
+
+(f_X: the fluid velocity S*u of all the forces, the network's other forces through its drag,
+and every other body's velocity).  f_I is taken implicitly: each implicit stage solves the
+network drag equation
+
+    ξ w (X − Z)/(aΔt) = F̃_E(X)                                             (1)
+
+for a known explicit target Z and stage coefficient a, by Newton's method whose Jacobian
+ξ w/(aΔt) I + d²E/dX² is assembled by dolfinx from the second UFL derivative of the energy
+(the same energy whose first derivative gives the force) and solved by a PETSc KSP (default: a
+direct LU factorisation, MUMPS where PETSc has it, so it runs in parallel; any KSP/PC through the
+options prefix ``fem_poroib_newton_``).  The factorisation is kept across Newton iterations and
+steps while each iteration still cuts the residual by at least ``refactor_ratio``: for the small
+strains of the validation problems one factorisation serves a whole run.
+
+``coupling`` says what is done with f_X, the fluid:
+
+* ``"lagged"`` (default): f_X is explicit, with the explicit half of an IMEX pair (the fluid
+  velocity of a stage is that of the forces at the previous stage);
+* ``"iterated"``: each stage is fully implicit in f_I + f_X; f_X is iterated to convergence by
+  fixed-point (Picard) iteration around the Newton solve (one fluid solve per iteration).
+
+Integrators (registered in :mod:`fem_poroib.integrators`):
+
+* ``backward-euler``: Yⁿ⁺¹ = Yⁿ + Δt (f_X(Yⁿ) + f_I(Yⁿ⁺¹)) (lagged), or backward Euler (iterated);
+  first order.
+* ``sdirk2``: the L-stable two-stage SDIRK of Alexander (γ = 1 − 1/√2) for f_I, paired with the
+  explicit tableau of Ascher, Ruuth & Spiteri's IMEX (2,2,2) for f_X (lagged), or SDIRK2 for the
+  whole velocity (iterated); second order.  Both stages share one Jacobian (coefficient γ).
+
+Exact parts (adhesion points) are brought to every stage's time and advanced over the step, as
+for the explicit schemes.
+"""
+
+import math
+import time
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import compat
+from .errors import InstabilityError, ParameterError, check, is_real
+
+__all__ = ["NewtonFailure", "NetworkNewton", "ImplicitIntegrator", "BackwardEuler", "SDIRK2", "COUPLINGS"]
+
+COUPLINGS = ("lagged", "iterated")
+OPTIONS_PREFIX = "fem_poroib_newton_"
+
+
+class NewtonFailure(InstabilityError):
+    """Newton's method or the fluid iteration of an implicit stage did not converge."""
+
+
+def _default_solver_options(prefix):
+    opts = PETSc.Options()
+    defaults = {"ksp_type": "preonly", "pc_type": "lu"}
+    if PETSc.Sys.hasExternalPackage("mumps"):
+        defaults["pc_factor_mat_solver_type"] = "mumps"
+    for key, value in defaults.items():
+        if not opts.hasName(prefix + key):
+            opts[prefix + key] = value
+
+
+class NetworkNewton:
+    """Solve ξ w (q − q_Z)/(aΔt) = F̃_E(q) for a network's displacement q (eq. 1 of the module).
+
+    ``force`` is an :class:`~fem_poroib.forces.EnergyForce` (a hyperelastic material or the spring
+    network): its ``compute()`` gives F̃_E, its ``stiffness_form()`` the Hessian.  Convergence: the
+    residual's norm below ``rtol`` times the norm of the drag term ξ w q/(aΔt) plus that of the
+    force, both at the iterate (so the test is relative to the size of what balances); or, once
+    the residual stops falling, below ``floor_rtol`` times that: F̃ is a small difference of stresses
+    of order μ_E, so its rounding sets an absolute floor that a decaying displacement reaches.
+    """
+
+    def __init__(self, network, force, drag, rtol=1e-10, max_iterations=30, refactor_ratio=0.1, floor_rtol=1e-6):
+        check(is_real(rtol) and 0 < rtol < 1, "newton.rtol", "must be in (0, 1)", rtol)
+        check(isinstance(max_iterations, int) and max_iterations >= 1, "newton.max_iterations",
+              "must be a whole number >= 1", max_iterations)
+        self.network, self.force = network, force
+        self.rtol, self.max_iterations, self.refactor_ratio = float(rtol), max_iterations, float(refactor_ratio)
+        self.floor_rtol = float(floor_rtol)
+        self.comm = network.comm
+        d = network.dim
+        self._drag_w = np.repeat(drag * np.asarray(network.dA, dtype=float), d)  # ξ w per owned dof
+        self._A = compat.create_matrix(force.stiffness_form())
+        self._diag = self._A.createVecLeft()
+        self._r, self._dq = self._A.createVecLeft(), self._A.createVecRight()
+        _default_solver_options(OPTIONS_PREFIX)
+        self.ksp = PETSc.KSP().create(self.comm)
+        self.ksp.setOptionsPrefix(OPTIONS_PREFIX)
+        self.ksp.setOperators(self._A)
+        self.ksp.setFromOptions()
+        self._shift = None  # ξ/(aΔt) the current factorisation was built with
+        self._stale = True
+        self.stats = {"solves": 0, "iterations": 0, "factorizations": 0, "residuals": 0}
+        self.seconds = 0.0
+
+    def _norm(self, a):
+        return math.sqrt(self.comm.allreduce(float(np.dot(a, a)), op=MPI.SUM))
+
+    def _refactor(self, shift):
+        compat.assemble_matrix_into(self._A, self.force.stiffness_form())
+        self._diag.array[:] = shift * self._drag_w
+        self._A.setDiagonal(self._diag, addv=PETSc.InsertMode.ADD_VALUES)
+        self._A.assemble()
+        self.ksp.setOperators(self._A)
+        self._shift, self._stale = shift, False
+        self.stats["factorizations"] += 1
+
+    def solve(self, qZ, a_dt):
+        """Overwrite the network's owned displacement (the initial guess) with the solution of (1)."""
+        tick = time.perf_counter()
+        net = self.network
+        q = net.q_owned.reshape(-1)
+        target = np.asarray(qZ, dtype=float).reshape(-1)
+        shift = 1.0 / a_dt
+        if shift != self._shift:
+            self._stale = True
+        self.stats["solves"] += 1
+        previous = None
+        for it in range(self.max_iterations + 1):
+            net.update_ghosts()
+            F = self.force.compute().reshape(-1)
+            self.stats["residuals"] += 1
+            drag = self._drag_w * (q - target) * shift
+            r = drag - F
+            rnorm = self._norm(r)
+            scale = self._norm(self._drag_w * q * shift) + self._norm(F)
+            if not math.isfinite(rnorm):
+                raise NewtonFailure(f"Newton's method for the network's elastic force produced NaN/Inf at iteration {it}")
+            if rnorm <= self.rtol * scale:
+                break
+            if previous is not None and rnorm > 0.5 * previous and rnorm <= self.floor_rtol * scale:
+                break  # stalled at the rounding floor of F̃ (a small difference of O(μ_E) stresses)
+            if it == self.max_iterations:
+                raise NewtonFailure(f"Newton's method for the network's elastic force did not converge in "
+                                    f"{self.max_iterations} iterations (residual {rnorm:.3g}, scale {scale:.3g})")
+            if previous is not None and rnorm > self.refactor_ratio * previous:
+                self._stale = True  # the kept factorisation no longer contracts fast enough
+            if self._stale:
+                self._refactor(shift)
+            self._r.array[:] = r
+            self.ksp.solve(self._r, self._dq)
+            q -= self._dq.array
+            self.stats["iterations"] += 1
+            previous = rnorm
+        net.update_ghosts()
+        self.seconds += time.perf_counter() - tick
+
+
+class ImplicitIntegrator:
+    """Common set-up of the implicit integrators: the network body, its energy force and Newton solver."""
+
+    name = None
+    citation = None
+    order = 1
+
+    def __init__(self, system, coupling="lagged", rtol=1e-10, picard_rtol=1e-10, max_picard=50):
+        check(coupling in COUPLINGS, "coupling", f"must be one of {', '.join(COUPLINGS)}", coupling)
+        check(is_real(picard_rtol) and 0 < picard_rtol < 1, "picard_rtol", "must be in (0, 1)", picard_rtol)
+        from .forces import EnergyForce
+
+        self.system = system
+        self.coupling = coupling
+        self.picard_rtol, self.max_picard = float(picard_rtol), int(max_picard)
+        self.body = None
+        for i, b in enumerate(system.bodies):
+            energies = [t for t in system.forces if isinstance(t, EnergyForce) and t.acts_on is b.structure]
+            if energies and b.drag is not None:
+                if len(energies) > 1:
+                    raise ParameterError("integrator", f"{self.name} takes one energy force per network "
+                                         f"({b.name} has {len(energies)})")
+                self.body, self.energy = i, energies[0]
+                break
+        if self.body is None:
+            raise ParameterError("integrator", f"{self.name} needs a network with an energy force (a hyperelastic "
+                                 "material or the spring model) and a drag")
+        b = system.bodies[self.body]
+        self.drag = float(b.drag)
+        self.inv_drag_w = system._inv_drag_w[self.body]
+        self.newton = NetworkNewton(b.structure, self.energy, self.drag, rtol=rtol)
+        self.picard_iterations = 0
+
+    def stability_limit(self, rho):
+        """No explicit limit from the network's elasticity; the explicit half keeps the fluid's (not estimated here)."""
+        return math.inf
+
+    # --- pieces of a step -------------------------------------------------------------
+    def _split(self):
+        """(f_X, f_I) at the current state, as new arrays per body (one evaluation of the system)."""
+        V = [v.copy() for v in self.system.velocities()]
+        fI = [np.zeros_like(v) for v in V]
+        fI[self.body] = self.energy.latest * self.inv_drag_w  # the energy force of that evaluation
+        V[self.body] -= fI[self.body]
+        return V, fI
+
+    def _set(self, values):
+        for x, y in zip(self.system.owned_states(), values):
+            x[:] = y
+        self.system.sync()
+
+    def _implicit_stage(self, base, a_dt, fX):
+        """Y = base + aΔt (f_X + f_I(Y)) with f_X given: explicit bodies directly, the network by Newton."""
+        states = self.system.owned_states()
+        for i, (x, b0, f) in enumerate(zip(states, base, fX)):
+            if i != self.body:
+                np.add(b0, a_dt * f, out=x)
+        self.system.sync()
+        target = base[self.body] + a_dt * fX[self.body]
+        self.newton.solve(target, a_dt)
+
+    def _fully_implicit_stage(self, base, a_dt, fX, tau, t_start):
+        """Y = base + aΔt (f_X(Y) + f_I(Y)) by Picard iteration on f_X; returns (f_X, f_I) at Y."""
+        system = self.system
+        change_ref = None
+        for k in range(self.max_picard):
+            previous = [x.copy() for x in system.owned_states()]
+            self._implicit_stage(base, a_dt, fX)
+            system.clock.t = t_start + tau
+            system.stage(tau)
+            fX, fI = self._split()
+            self.picard_iterations += 1
+            local = sum(float(np.sum((x - p) ** 2)) for x, p in zip(system.owned_states(), previous))
+            moved = sum(float(np.sum((x - b0) ** 2)) for x, b0 in zip(system.owned_states(), base))
+            change = math.sqrt(system.comm.allreduce(local, op=MPI.SUM))
+            size = math.sqrt(system.comm.allreduce(moved, op=MPI.SUM))
+            change_ref = max(size, change_ref or 0.0)
+            if change <= self.picard_rtol * max(change_ref, 1e-300):
+                return fX, fI
+        raise NewtonFailure(f"the fluid iteration of an implicit stage did not converge in {self.max_picard} "
+                            f"iterations (last change {change:.3g} against {change_ref:.3g}); use coupling=lagged "
+                            "or a smaller dt")
+
+    def stats(self):
+        s = dict(self.newton.stats)
+        s.update(picard_iterations=self.picard_iterations, newton_seconds=self.newton.seconds)
+        return s
+
+
+class BackwardEuler(ImplicitIntegrator):
+    """IMEX Euler (lagged fluid) or backward Euler (iterated): first order, L-stable in the network."""
+
+    name = "backward-euler"
+    citation = "Ascher, Ruuth & Wetton, SIAM J. Numer. Anal. 32 (1995) (IMEX Euler); backward Euler"
+    order = 1
+
+    def step(self, dt):
+        system = self.system
+        t_start = system.clock.t
+        Y0 = [x.copy() for x in system.owned_states()]
+        system.begin_step()
+        fX, _ = self._split()
+        if self.coupling == "lagged":
+            self._implicit_stage(Y0, dt, fX)
+        else:
+            self._fully_implicit_stage(Y0, dt, fX, dt, t_start)
+        system.clock.t = t_start
+        system.finish_step(dt)
+
+
+class SDIRK2(ImplicitIntegrator):
+    """Alexander's L-stable SDIRK2 for the network's elasticity, with the IMEX (2,2,2) explicit tableau
+    of Ascher, Ruuth & Spiteri for the rest (lagged) or SDIRK2 for everything (iterated); second order."""
+
+    name = "sdirk2"
+    citation = ("Alexander, SIAM J. Numer. Anal. 14 (1977); Ascher, Ruuth & Spiteri, Appl. Numer. Math. 25 "
+                "(1997), IMEX (2,2,2)")
+    order = 2
+    gamma = 1.0 - 1.0 / math.sqrt(2.0)
+
+    def step(self, dt):
+        system = self.system
+        g = self.gamma
+        t_start = system.clock.t
+        Y0 = [x.copy() for x in system.owned_states()]
+        system.begin_step()
+        if self.coupling == "lagged":
+            delta = 1.0 - 1.0 / (2.0 * g)
+            fX1, _ = self._split()  # explicit stage at Yⁿ
+            self._implicit_stage(Y0, g * dt, fX1)  # Y₂ = Yⁿ + γΔt (f_X(Yⁿ) + f_I(Y₂))
+            system.clock.t = t_start + g * dt
+            system.stage(g * dt)
+            fX2, fI2 = self._split()
+            base = [y0 + (1.0 - g) * dt * fi for y0, fi in zip(Y0, fI2)]
+            fX = [(delta * a + (1.0 - delta) * b) / g for a, b in zip(fX1, fX2)]  # so that base + γΔt fX is right
+            self._implicit_stage(base, g * dt, fX)  # Y₃ = Yⁿ + Δt(δ f̂₁ + (1−δ) f̂₂ + (1−γ) f_I(Y₂) + γ f_I(Y₃))
+        else:
+            fX, _ = self._split()
+            fX2, fI2 = self._fully_implicit_stage(Y0, g * dt, fX, g * dt, t_start)  # Y₂ = Yⁿ + γΔt f(Y₂)
+            base = [y0 + (1.0 - g) * dt * (a + b) for y0, a, b in zip(Y0, fX2, fI2)]
+            self._fully_implicit_stage(base, g * dt, fX2, dt, t_start)  # Y₃ = Yⁿ + (1−γ)Δt f(Y₂) + γΔt f(Y₃)
+        system.clock.t = t_start
+        system.finish_step(dt)

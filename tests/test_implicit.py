@@ -1,0 +1,102 @@
+"""Implicit network stepping: the UFL Hessian, Newton's method through PETSc, stability and order."""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fem_poroib import meshes
+from fem_poroib.errors import ParameterError
+from fem_poroib.forces import HyperelasticForce, SpringForce, neo_hookean
+from fem_poroib.implicit import NetworkNewton
+from fem_poroib.integrators import Simulation
+from fem_poroib.structures import Network
+from fem_poroib.system import FluidCoupling, PoroelasticSystem
+
+from test_integrators import _errors, build
+
+
+def _assembled_stiffness_times(force, v):
+    """K v with K the assembled UFL Hessian, for an owned (n, d) direction v."""
+    from fem_poroib import compat
+
+    A = compat.create_matrix(force.stiffness_form())
+    compat.assemble_matrix_into(A, force.stiffness_form())
+    x, y = A.createVecRight(), A.createVecLeft()
+    x.array[:] = v.ravel()
+    A.mult(x, y)
+    return y.array.reshape(v.shape)
+
+
+@pytest.mark.parametrize("model", ["neo-hookean", "spring"])
+def test_hessian_matches_finite_differences_of_the_force(model):
+    """K v = −(F(q + εv) − F(q − εv))/2ε for the energy's second UFL derivative, at a strained state."""
+    net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 16))
+    rng = np.random.default_rng(1)
+    net.set_displacement(lambda s: 0.05 * (s - 0.5) + 0.01 * np.sin(7 * s[:, ::-1]))
+    force = HyperelasticForce(net, neo_hookean(1.0, 3.0)) if model == "neo-hookean" else SpringForce(net, 1.0)
+    v = rng.standard_normal(net.q_owned.shape)
+    Kv = _assembled_stiffness_times(force, v)
+    q0 = net.q_owned.copy()
+    eps = 1e-6
+    net.q_owned[:] = q0 + eps * v
+    net.update_ghosts()
+    Fp = force.compute().copy()
+    net.q_owned[:] = q0 - eps * v
+    net.update_ghosts()
+    Fm = force.compute().copy()
+    net.q_owned[:] = q0
+    net.update_ghosts()
+    fd = -(Fp - Fm) / (2 * eps)
+    assert np.abs(Kv - fd).max() <= 1e-6 * np.abs(Kv).max()
+
+
+def test_newton_solves_the_drag_equation():
+    """ξ w (q − q_Z)/(aΔt) = F̃(q) to the tolerance, and the factorisation is kept across solves."""
+    net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 16))
+    net.set_displacement(lambda s: 0.02 * (s - 0.5))
+    force = HyperelasticForce(net, neo_hookean(1.0, 1.0))
+    newton = NetworkNewton(net, force, drag=1.0)
+    target = net.q_owned.copy()
+    for a_dt in (0.05, 0.05):
+        newton.solve(target, a_dt)
+        r = net.dA[:, None] * (net.q_owned - target) / a_dt - force.compute()
+        assert np.abs(r).max() <= 1e-8 * np.abs(force.compute()).max()
+    assert newton.stats["factorizations"] == 1 and newton.stats["solves"] == 2
+
+
+def test_implicit_needs_an_energy_network():
+    from fem_poroib.forces import CurveTension
+    from fem_poroib.structures import Curve
+    from fem_poroib.system import Body, ImmersedSystem
+
+    curve = Curve.circle((0.5, 0.5), 0.2, 64)
+    system = ImmersedSystem([Body(curve, drag=1.0)], [CurveTension(curve, 1.0, 1.0)])
+    with pytest.raises(ParameterError, match="integrator: backward-euler needs a network with an energy force"):
+        Simulation(system, integrator="backward-euler", dt=1e-3)
+
+
+@pytest.mark.parametrize("name", ["backward-euler", "sdirk2"])
+def test_stable_at_100x_the_explicit_limit(name):
+    """In the fluid, at 100x forward Euler's limit, the disk relaxes monotonically and stays accurate."""
+    system = build(fluid=True)
+    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    q0 = system.network.q_owned.copy()
+    sim = Simulation(system, integrator=name, dt=100 * dt_e)
+    sizes = []
+    for _ in range(10):
+        sim.advance(1)
+        sizes.append(np.abs(system.network.q_owned).max())
+    assert sizes[-1] < 0.5 * np.abs(q0).max() and all(b < a for a, b in zip(sizes, sizes[1:]))
+
+
+def test_backward_euler_is_first_order():
+    e1, e2 = _errors("backward-euler", (4.0, 2.0))
+    assert 1.8 < e1 / e2 < 2.2, (e1, e2)
+
+
+@pytest.mark.parametrize("coupling", ["lagged", "iterated"])
+def test_sdirk2_is_second_order_in_the_fluid(coupling):
+    from fem_poroib.implicit import SDIRK2
+
+    e1, e2 = _errors(lambda system: SDIRK2(system, coupling=coupling), (8.0, 4.0), fluid=True)
+    assert 3.5 < e1 / e2 < 4.6, (e1, e2)
