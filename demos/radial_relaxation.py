@@ -31,11 +31,13 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import ArgumentParser, check_writable, printer, quiet_logging, run_main
+from fem_poroib.cli import ArgumentParser, check_writable, integrator_label, parse_dt, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
-from fem_poroib.integrators import Simulation
+from fem_poroib.errors import ParameterError
+from fem_poroib.implicit import COUPLINGS
+from fem_poroib.integrators import INTEGRATORS, Simulation, get_integrator
 from fem_poroib.io import network_state, save_npz_atomic
 from fem_poroib.output import GridVTK, NetworkXDMF
 from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
@@ -61,7 +63,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          progress_every=0.0):
+          progress_every=0.0, integrator="explicit-euler", coupling="lagged"):
     problem = problem or RadialProblem()
     check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N",
           f"grid size must be an even integer in [16, {MAX_N}]", N)
@@ -76,8 +78,17 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm, fft=fft)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
     meta = {"center": center, "N": N, "model": model, "kernel": kernel}
-    sim = Simulation(system, dt=dt, failure_path=failure_path, metadata=meta, checkpoint_path=checkpoint_path,
-                     checkpoint_every=checkpoint_every, progress_every=progress_every)
+    stepper = get_integrator(integrator)
+    if getattr(stepper, "implicit", False):  # how the implicit ones treat the fluid
+        stepper = stepper(system, coupling=coupling)
+    elif dt is None and hasattr(stepper, "prepare"):
+        raise ParameterError("dt", f"auto is a safety factor of the explicit limit; {integrator} takes its stages "
+                             "from dt: give a number")
+    if dt is None and not isinstance(stepper, type):
+        raise ParameterError("dt", f"auto is a safety factor of the explicit limit; the implicit {integrator} has "
+                             "none: give a number")
+    sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
+                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every)
     return sim, problem
 
 
@@ -138,9 +149,13 @@ def main(argv=None):
                         help="energy model (neo-hookean, eq. 20; linear, eq. 21) or lattice springs (Sec. 2.2)")
     parser.add_argument("--kernel", choices=sorted(KERNELS), default=DEFAULT_KERNEL)
     parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
-    parser.add_argument("--dt", type=float, default=None,
-                        help="time step (default: the largest of {1, 1.25, 2, 2.5, 4, 5, 8}x10^k below half the "
-                             "stable step estimated by power iteration)")
+    parser.add_argument("--dt", default="auto",
+                        help="time step, or auto (default): the largest of {1, 1.25, 2, 2.5, 4, 5, 8}x10^k below half "
+                             "the explicit stable step estimated by power iteration")
+    parser.add_argument("--integrator", choices=list(INTEGRATORS), default="explicit-euler",
+                        help="time integrator (explicit-euler is the paper's fractional step)")
+    parser.add_argument("--coupling", choices=COUPLINGS, default="lagged",
+                        help="implicit integrators: fluid velocity lagged (IMEX) or iterated to convergence")
     parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
                         help="Bessel series (default) or the paper's refined 1-D finite differences")
     parser.add_argument("--mu", type=float, default=MU_FLUID, help="fluid viscosity (> 0)")
@@ -162,6 +177,7 @@ def main(argv=None):
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
     check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "final time must be finite and > 0", args.t_end)
+    args.dt = parse_dt(args.dt)
     check(args.dt is None or (math.isfinite(args.dt) and 0 < args.dt <= args.t_end), "dt",
           "time step must be finite, > 0 and <= t-end", args.dt)
     check(args.dt is None or args.t_end / args.dt <= MAX_STEPS, "dt",
@@ -187,7 +203,8 @@ def main(argv=None):
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
                          mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
-                         checkpoint_path=checkpoint, progress_every=args.progress)
+                         checkpoint_path=checkpoint, progress_every=args.progress, integrator=args.integrator,
+                         coupling=args.coupling)
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
@@ -201,10 +218,8 @@ def main(argv=None):
     steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation: N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {comm.size} rank(s)")
-    if sim.dt_stable is not None:
-        say(f"dt = {sim.dt:.3g} (estimated stable dt {sim.dt_stable:.3g}), {steps_needed} steps")
-    else:
-        say(f"dt = {sim.dt:.3g} (given), {steps_needed} steps")
+    how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
+    say(f"{integrator_label(sim)}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
     writers = open_outputs(sim, args.output) if args.output else ()
     history = []

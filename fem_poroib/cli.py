@@ -218,6 +218,16 @@ def scene_changes(args):
     return scene_overrides(changes)
 
 
+def parse_dt(text):
+    """``--dt`` as given: ``auto`` (None: a safety factor of the estimated explicit limit) or a number."""
+    if text is None or str(text).strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError("dt", "must be auto or a number", text) from None
+
+
 def integrator_label(sim):
     """``rkc2 (12 stages)`` or ``explicit-euler``: what a run's log line says about its integrator."""
     stages = getattr(sim.integrator, "stages", None)

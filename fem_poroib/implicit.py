@@ -163,6 +163,7 @@ class ImplicitIntegrator:
     name = None
     citation = None
     order = 1
+    implicit = True
 
     def __init__(self, system, coupling="lagged", rtol=1e-10, picard_rtol=1e-10, max_picard=50):
         check(coupling in COUPLINGS, "coupling", f"must be one of {', '.join(COUPLINGS)}", coupling)
@@ -300,3 +301,38 @@ class SDIRK2(ImplicitIntegrator):
             self._fully_implicit_stage(base, g * dt, fX2, dt, t_start)  # Y₃ = Yⁿ + (1−γ)Δt f(Y₂) + γΔt f(Y₃)
         system.clock.t = t_start
         system.finish_step(dt)
+
+
+def elastic_spectral_radius(network, force, drag, iterations=500, rtol=1e-5):
+    """Largest eigenvalue of the network operator (ξ W)⁻¹ K: K = d²E/dq² the energy's UFL Hessian
+    assembled by dolfinx, W the lumped mass (the nodal areas).  2/λ is forward Euler's limit from the
+    network's elasticity through its own drag (the fluid ignored).
+
+    Power iteration with the Rayleigh quotient on the symmetric D^{-1/2} K D^{-1/2}, D = ξ W, from a
+    start vector fixed by the reference coordinates (so every partition starts alike), stopped when
+    the quotient changes by less than ``rtol`` (collective).
+    """
+    A = compat.create_matrix(force.stiffness_form())
+    compat.assemble_matrix_into(A, force.stiffness_form())
+    comm = network.comm
+    d = network.dim
+    scale = 1.0 / np.sqrt(np.repeat(drag * np.asarray(network.dA, dtype=float), d))
+    s = network.s
+    v = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(d)], axis=1).ravel()
+    x, y = A.createVecRight(), A.createVecLeft()
+
+    def norm(a):
+        return math.sqrt(comm.allreduce(float(np.dot(a, a)), op=MPI.SUM))
+
+    lam = 0.0
+    for it in range(iterations):
+        v /= norm(v)
+        x.array[:] = scale * v
+        A.mult(x, y)
+        w = scale * y.array
+        previous, lam = lam, comm.allreduce(float(np.dot(v, w)), op=MPI.SUM)
+        v = w
+        if it > 10 and abs(lam - previous) <= rtol * abs(lam):
+            break
+    A.destroy()
+    return lam

@@ -232,7 +232,7 @@ class RungeKuttaChebyshev(Integrator):
         system.finish_step(dt)
 
 
-from .implicit import BackwardEuler, SDIRK2  # noqa: E402  (the implicit ones: Newton on the UFL Hessian)
+from .implicit import SDIRK2, BackwardEuler, NewtonFailure  # noqa: E402  (Newton on the UFL Hessian)
 
 INTEGRATORS = {cls.name: cls for cls in (FractionalStepEuler, Heun, RungeKuttaChebyshev, BackwardEuler, SDIRK2)}
 
@@ -281,7 +281,9 @@ class Simulation:
                  metadata=None, checkpoint_path=None, checkpoint_every=0, progress_every=0.0, check_every=1,
                  initial_layer=0.0, stages_every=0.0):
         self.system = system
-        self.integrator = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
+        if isinstance(integrator, str):
+            integrator = get_integrator(integrator)
+        self.integrator = integrator(system) if isinstance(integrator, type) else integrator  # name, class or object
         self.step_count = 0
         self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
         self.t0 = 0.0
@@ -401,7 +403,12 @@ class Simulation:
             else:
                 if self.stages_every and self.step_count % self.stages_every == 0 and self.step_count:
                     self._update_stages()
-                step(self.dt)
+                try:
+                    step(self.dt)
+                except NewtonFailure as exc:  # raised on every rank together (its norms are global)
+                    self.step_count += 1
+                    self.wall += time.perf_counter() - t_start
+                    self._fail(str(exc))
             self.step_count += 1
             self.steps_run += 1
             checkpoint_due = self.checkpoint_every and self.step_count % self.checkpoint_every == 0

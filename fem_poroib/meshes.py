@@ -23,7 +23,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .errors import ParameterError, check, is_integer
+from .errors import ParameterError, check, is_integer, is_real
 
 __all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
 
@@ -102,6 +102,73 @@ def disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64):
     check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
     _check_size(math.pi * R**2, h, 2)
     return from_geo(comm, geo_path("disk"), {"R": R, "xc": center[0], "yc": center[1], "h": h})
+
+
+def graded_disk(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5), h=1 / 64, ratio=4.0):
+    """A disk whose edge length grows linearly from ``h`` at the centre to ``ratio`` h at the rim."""
+    check(math.isfinite(R) and R > 0, "R", "disk radius must be finite and > 0", R)
+    check(h > 0 and h < R, "h", f"mesh edge length must be in (0, R={R})", h)
+    check(is_real(ratio) and 1 <= ratio <= 20, "ratio", "edge-length ratio must be in [1, 20]", ratio)
+    _check_size(math.pi * R**2, h, 2)
+    return from_geo(comm, geo_path("disk_graded"), {"R": R, "xc": center[0], "yc": center[1], "h": h, "ratio": ratio})
+
+
+def jiggled(msh, fraction=0.3, seed=0):
+    """The same mesh with every interior node moved by up to ``fraction`` of its shortest edge, in a
+    random direction (fixed ``seed``): badly shaped but valid cells (a stability study's bad mesh)."""
+    check(is_real(fraction) and 0 <= fraction < 0.5, "fraction", "must be in [0, 0.5) of the shortest edge", fraction)
+    comm = msh.comm
+    gdim = msh.geometry.dim
+    tdim = msh.topology.dim
+    nc = msh.topology.index_map(tdim).size_local
+    x_local = msh.geometry.x[:, :gdim]
+    ids = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
+    cells_local = ids[compat.geometry_dofmap(msh)[:nc]]
+    pieces = comm.gather((ids, x_local, cells_local), root=0)
+    x = cells = None
+    if comm.rank == 0:
+        n = 1 + max(int(p[0].max()) for p in pieces if len(p[0]))
+        x = np.zeros((n, gdim))
+        for i, xi, _ in pieces:
+            x[i] = xi
+        cells = np.concatenate([c for _, _, c in pieces])
+        edges = np.concatenate([cells[:, [a, b]] for a in range(tdim + 1) for b in range(a + 1, tdim + 1)])
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+        lengths = np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+        shortest = np.full(n, np.inf)
+        np.minimum.at(shortest, edges[:, 0], lengths)
+        np.minimum.at(shortest, edges[:, 1], lengths)
+        # boundary nodes: on a facet used by one cell only
+        faces = np.concatenate([np.delete(cells, k, axis=1) for k in range(tdim + 1)])
+        faces, counts = np.unique(np.sort(faces, axis=1), axis=0, return_counts=True)
+        boundary = np.zeros(n, bool)
+        boundary[faces[counts == 1].ravel()] = True
+        rng = np.random.default_rng(seed)
+        step = rng.standard_normal((n, gdim))
+        step *= (fraction * shortest * rng.random(n) / np.linalg.norm(step, axis=1))[:, None]
+        step[boundary] = 0.0
+        x = x + step
+    else:
+        x, cells = np.zeros((0, gdim)), np.zeros((0, tdim + 1), dtype=np.int64)
+    out = compat.create_mesh(comm, cells, x, gdim)
+    check_mesh(out)
+    return out
+
+
+def min_angle_degrees(msh):
+    """The smallest interior angle of the mesh's triangles, in degrees (collective; 2-D)."""
+    tdim = msh.topology.dim
+    nc = msh.topology.index_map(tdim).size_local
+    x = msh.geometry.x[:, : msh.geometry.dim]
+    c = compat.geometry_dofmap(msh)[:nc]
+    worst = 180.0
+    for k in range(3):
+        a, b, o = x[c[:, k]], x[c[:, (k + 1) % 3]], x[c[:, (k + 2) % 3]]
+        u, v = b - a, o - a
+        cos = np.sum(u * v, axis=1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+        if len(cos):
+            worst = min(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).min()))
+    return msh.comm.allreduce(worst, op=MPI.MIN)
 
 
 def cell(comm=MPI.COMM_WORLD, R=9.99, center=(15.0, 15.0), boundary_points=267, h=None):

@@ -30,6 +30,9 @@ step (``exact`` parts, see :mod:`fem_poroib.substrate`); they carry state (check
 restore) but never enter the grid, and they do not limit the explicit time step.  Forces that
 depend on time read the system's :class:`Clock`, which the integrators set.
 
+A prescribed background flow u_b(X, t) (``background``, e.g. a rotating cellular flow) can be
+added to every body's velocity: it carries the structures but is not a force on the fluid.
+
 Phase timings (``timers``) are accumulated on every evaluation.
 """
 
@@ -91,8 +94,9 @@ class ImmersedSystem:
     a dict {structure: nodal forces} (links between two structures).
     """
 
-    def __init__(self, bodies, forces, fluid=None, comm=None, exact=(), clock=None):
+    def __init__(self, bodies, forces, fluid=None, comm=None, exact=(), clock=None, background=None):
         self.bodies = list(bodies)
+        self.background = background  # a prescribed flow u_b(X, t) added to every body's velocity, or None
         self.exact = list(exact)  # parts updated exactly after each step (adhesion points)
         self.clock = clock if clock is not None else Clock()
         if not self.bodies:
@@ -170,7 +174,7 @@ class ImmersedSystem:
         t["force"] += t1 - t0
         if self.fluid is not None:
             tr = self.fluid.transfer
-            tr.set_points(self._positions())
+            tr.set_points(self._positions(), strict=False)  # a lost point is reported by state_check
             f = tr.spread(self._spread_forces())  # nodal forces F̃: Σ f h^d = Σ F̃
             t2 = time.perf_counter()
             self.u_grid = self.fluid.stokes.solve(f)
@@ -180,6 +184,8 @@ class ImmersedSystem:
             t["spread"] += t2 - t1
             t["stokes"] += t3 - t2
             t["interpolate"] += t4 - t3
+        if self.background is not None:
+            self._V += self.background(self._positions(), self.clock.t)
         self.evaluations += 1
         return self.velocity
 
@@ -255,6 +261,13 @@ class ImmersedSystem:
 
     def state_check(self):
         """None if every structure is usable, else what is wrong (collective)."""
+        if self.fluid is not None:
+            lost = self.fluid.transfer.lost
+            if self.comm.size > 1:
+                lost = self.comm.allreduce(lost, op=MPI.LOR)
+            if lost:
+                self.fluid.transfer.lost = False
+                return "a structure's points left the grid (NaN/Inf or beyond 1e12 box lengths)"
         for part in [b.structure for b in self.bodies] + self.exact:
             problem = part.state_check()
             if problem is not None:
@@ -351,9 +364,9 @@ class ImmersedSystem:
 class PoroelasticSystem(ImmersedSystem):
     """One poroelastic network with drag ξ (+ fluid): the paper's Sec. 2–3 system, dX/dt = F/ξ + S* u."""
 
-    def __init__(self, network, forces, xi, fluid=None):
+    def __init__(self, network, forces, xi, fluid=None, background=None):
         check(is_real(xi) and xi > 0, "xi", "network drag coefficient must be finite and > 0", xi)
-        super().__init__([Body(network, xi, "network")], forces, fluid, comm=network.comm)
+        super().__init__([Body(network, xi, "network")], forces, fluid, comm=network.comm, background=background)
         self.network = network
         self.xi = float(xi)
 

@@ -509,6 +509,7 @@ class Transfer:
         self._alloc(0)
         self._M = 0
         self._ready = False
+        self.lost = False  # set when set_points(strict=False) met a point it cannot place
         self._spread_k = _spread2 if d == 2 else _spread3
         self._interp_k = _interp2 if d == 2 else _interp3
         self._scale = 1.0 / grid.h ** d
@@ -526,8 +527,13 @@ class Transfer:
         """Number of Lagrangian points of the current :meth:`set_points` call."""
         return self._M
 
-    def set_points(self, X):
-        """Set the Lagrangian positions X (M, d) and compute their stencils (base indices and weights)."""
+    def set_points(self, X, strict=True):
+        """Set the Lagrangian positions X (M, d) and compute their stencils (base indices and weights).
+
+        A NaN/Inf or absurdly far point is a ParameterError; with ``strict=False`` (inside a run,
+        where raising on one rank only would leave the others waiting) it contributes nothing and
+        ``lost`` is set instead, for the run's state check to report.
+        """
         X = np.ascontiguousarray(X, dtype=np.float64)
         d = self._dim
         if X.ndim != 2 or X.shape[1] != d:
@@ -538,10 +544,15 @@ class Transfer:
         base = self._base_buf[:M]
         wts = self._wts_buf[:M]
         if not _stencil(X, self._inv_h, self._N, self._kid, self._lim, self._tmp[0], self._tmp[1], base, wts):
-            self._ready = False                          # the previous points are gone as well
-            self._M = 0
-            check(False, "X", "positions must be finite and within 1e12 box lengths of the origin",
-                  float(np.abs(X).max()))
+            if not strict:  # a run blowing up: no contributions from these points; state_check reports it
+                base[:] = 0
+                wts[:] = 0.0
+                self.lost = True
+            else:
+                self._ready = False                          # the previous points are gone as well
+                self._M = 0
+                check(False, "X", "positions must be finite and within 1e12 box lengths of the origin",
+                      float(np.abs(X).max()))
         self._M = M
         self._base = base
         self._wts = wts

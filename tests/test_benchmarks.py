@@ -40,3 +40,18 @@ def test_bleb_studies_short(tmp_path):
     out = bench("bleb_sensitivity.py", "--model", "viscous", "--t-end", "0.02", "--only", "Table 1 (our reading)",
                 "k_attach cortex/mem x 2")
     assert out.count("| Table 1 (our reading) |") == 1 and "| k_attach cortex/mem x 2 |" in out
+
+
+def test_stability_quick_predicts_the_measured_limit(tmp_path):
+    """Predicted Δt_max (UFL Hessian, lumped mass, ξ) within 25% of the bisection on small hard cases;
+    the implicit run at an accuracy-set step completes and agrees with the explicit one."""
+    path = tmp_path / "stability.json"
+    bench("stability.py", "--quick", "--json", str(path), "--png", str(tmp_path / "stability.png"))
+    cases = json.loads(path.read_text())["cases"]
+    assert len(cases) == 3 and (tmp_path / "stability.png").is_file()
+    for c in cases:
+        assert c["dt_stable"] < c["dt_unstable"] <= 1.021 * c["dt_stable"]
+        assert 0.75 <= c["ratio"] <= 1.25, c
+        assert c["implicit_failure"] is None and c["dt_implicit"] >= 10 * c["dt_measured"]
+        assert c["implicit_vs_explicit"] < 1e-2
+    assert min(c["min_angle_deg"] for c in cases) < 15.0  # the bad mesh is bad

@@ -86,6 +86,30 @@ def test_exact_adhesion_update_matches_fine_explicit_integration(capsule):
     assert not np.all(np.isfinite(explicit_big)) or np.abs(explicit_big - fine).max() / scale > 1.0
 
 
+def test_adhesion_stages_are_exact_updates_and_leave_the_step_alone(capsule):
+    """Within a step, stage(τ) puts the points where the exact update over τ would (the network moved
+    linearly to its stage position); the step's end does not depend on the stages taken."""
+    net = capsule
+    dt = 0.01
+    plain, _ = _run_adhesions(net, "exact", dt, dt)
+    clock = Clock()
+    ad = Adhesions(net, k=50.0, A=0.04, epsilon=0.01, wavelength=120.0, period=2.0, clock=clock)
+    ad.begin_step()
+    start = ad.X.copy()
+    net.q_owned[:] = _moving_network(net, 0.3 * dt)
+    ad.stage(0.3 * dt, 0.0)
+    staged = ad.X.copy()
+    ad.X[:] = start  # the same update as one short step of its own
+    ad.finish_step(0.3 * dt, 0.0)
+    assert np.array_equal(staged, ad.X)
+    ad.X[:] = staged
+    ad._staged = True
+    net.q_owned[:] = _moving_network(net, dt)
+    ad.finish_step(dt, 0.0)
+    assert np.array_equal(ad.X, plain)
+    net.q_owned[:] = 0.0
+
+
 def test_adhesion_and_substrate_forces_balance(capsule):
     """eq. 67: the spring's pull on each adhesion point is the substrate drag −ζ U_adh."""
     net = capsule
