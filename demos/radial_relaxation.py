@@ -63,7 +63,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          progress_every=0.0, integrator="explicit-euler", coupling="lagged"):
+          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0):
     problem = problem or RadialProblem()
     check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N",
           f"grid size must be an even integer in [16, {MAX_N}]", N)
@@ -88,7 +88,8 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
         raise ParameterError("dt", f"auto is a safety factor of the explicit limit; the implicit {integrator} has "
                              "none: give a number")
     sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
-                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every)
+                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every,
+                     adapt_every=adapt_every)
     return sim, problem
 
 
@@ -154,6 +155,8 @@ def main(argv=None):
                              "the explicit stable step estimated by power iteration")
     parser.add_argument("--integrator", choices=list(INTEGRATORS), default="explicit-euler",
                         help="time integrator (explicit-euler is the paper's fractional step)")
+    parser.add_argument("--adapt-every", dest="adapt_every", type=float, default=0.0,
+                        help="simulated time between re-estimates of the stable step (dt auto) or of rkc2's stages")
     parser.add_argument("--coupling", choices=COUPLINGS, default="lagged",
                         help="implicit integrators: fluid velocity lagged (IMEX) or iterated to convergence")
     parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
@@ -177,6 +180,8 @@ def main(argv=None):
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
     check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "final time must be finite and > 0", args.t_end)
+    check(math.isfinite(args.adapt_every) and args.adapt_every >= 0, "adapt-every", "must be a simulated time >= 0",
+          args.adapt_every)
     args.dt = parse_dt(args.dt)
     check(args.dt is None or (math.isfinite(args.dt) and 0 < args.dt <= args.t_end), "dt",
           "time step must be finite, > 0 and <= t-end", args.dt)
@@ -204,7 +209,7 @@ def main(argv=None):
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
                          mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
                          checkpoint_path=checkpoint, progress_every=args.progress, integrator=args.integrator,
-                         coupling=args.coupling)
+                         coupling=args.coupling, adapt_every=args.adapt_every)
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
@@ -232,6 +237,9 @@ def main(argv=None):
             write_outputs(sim, writers)
     for w in writers[:1]:
         say(f"wrote {w.close()} and {args.output}/fluid.pvd")
+    if sim.dt_changes:
+        say("dt re-chosen as the state changed: " + ", ".join(f"t = {t:.4g}: {a:.3g} -> {b:.3g}"
+                                                              for t, a, b in sim.dt_changes))
     per_step = sim.wall / max(sim.step_count, 1)
     say(f"end t = {sim.t:.4g}: L2 = {history[-1][1]:.3e}, Linf = {history[-1][2]:.3e}; "
         f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")

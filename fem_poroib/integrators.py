@@ -279,7 +279,7 @@ class Simulation:
 
     def __init__(self, system, integrator="explicit-euler", dt=None, safety=0.5, failure_path=None,
                  metadata=None, checkpoint_path=None, checkpoint_every=0, progress_every=0.0, check_every=1,
-                 initial_layer=0.0, stages_every=0.0):
+                 initial_layer=0.0, adapt_every=0.0):
         self.system = system
         if isinstance(integrator, str):
             integrator = get_integrator(integrator)
@@ -299,8 +299,8 @@ class Simulation:
               "must be a whole number of steps >= 1", check_every)
         check(is_real(initial_layer) and initial_layer >= 0, "initial_layer",
               "must be a simulated time >= 0 (0: none)", initial_layer)
-        check(is_real(stages_every) and stages_every >= 0, "stages_every",
-              "must be a simulated time >= 0 (0: the stages are chosen once)", stages_every)
+        check(is_real(adapt_every) and adapt_every >= 0, "adapt_every",
+              "must be a simulated time >= 0 (0: dt and the stages are chosen once)", adapt_every)
         self.initial_layer = float(initial_layer)
         self.check_every = int(check_every)
         self.checkpoint_path = checkpoint_path
@@ -315,6 +315,9 @@ class Simulation:
         check(problem is None, "initial state", "structures must start finite, with no inverted element", problem)
         self.dt_stable = None
         self.rho = None  # spectral radius of the linearised system, when estimated
+        self.safety = float(safety)
+        self.auto_dt = dt is None  # an explicit scheme's dt from the limit: adapted as the state changes
+        self._n0 = 0  # the step at which the current dt began (t = t0 + (step_count - n0) dt)
         if dt is None:
             self.dt_stable = self.estimate_stable_dt()
             check(0.0 < self.dt_stable < math.inf, "dt",
@@ -329,9 +332,12 @@ class Simulation:
             check(0.0 < self.rho < math.inf, "dt", "could not estimate the spectral radius the stages need",
                   self.rho)
             self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
-        # re-estimate ρ (and the stages) every stages_every of simulated time, as the state stiffens
-        self.stages_every = (max(1, round(stages_every / self.dt))
-                             if stages_every and hasattr(self.integrator, "prepare") else 0)
+        # re-estimate ρ every adapt_every of simulated time, as the state stiffens or relaxes: rkc2
+        # re-chooses its stages, an explicit scheme whose dt came from the limit re-chooses dt
+        adapts = hasattr(self.integrator, "prepare") or self.auto_dt
+        self._adapt_time = float(adapt_every) if adapts else 0.0
+        self.adapt_every = max(1, round(adapt_every / self.dt)) if adapt_every and adapts else 0  # in steps
+        self.dt_changes = []  # (t, old dt, new dt) of every adaptation of dt
         self._layer_substeps = None
         self._prev = system.copy_state()  # the last checked state, at step _prev_step
         self._prev_step = 0
@@ -349,7 +355,7 @@ class Simulation:
 
     @property
     def t(self):
-        return self.t0 + self.step_count * self.dt
+        return self.t0 + (self.step_count - self._n0) * self.dt
 
     def _layer_step(self, dt):
         """A step inside the initial layer: explicit Euler substeps at 0.8 of its stable step.
@@ -371,19 +377,29 @@ class Simulation:
             system.apply(dt / m, system.velocities())
         system.clock.t = t0
 
-    def _update_stages(self):
-        """Re-estimate ρ at the current state and let the integrator pick its stages (timers untouched)."""
+    def _adapt(self):
+        """Re-estimate ρ at the current state (timers untouched); rkc2 picks its stages, an auto dt
+        is re-chosen when the limit has moved enough that another round value fits (a change of dt
+        restarts the time origin: t = t0 + (steps since) dt)."""
         timers, evaluations = dict(self.system.timers), self.system.evaluations
         self.rho = self.system.spectral_radius()
         self.system.timers, self.system.evaluations = timers, evaluations
-        self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
+        if hasattr(self.integrator, "prepare"):
+            self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
+            return
+        self.dt_stable = self.integrator.stability_limit(self.rho)
+        new = nice_dt(self.safety * self.dt_stable)
+        if new != self.dt:
+            self.dt_changes.append((self.t, self.dt, new))
+            self.t0, self._n0, self.dt = self.t, self.step_count, new
+            self.adapt_every = max(1, round(self._adapt_time / new))
 
     def estimate_stable_dt(self):
         self.rho = self.system.spectral_radius()
         return self.integrator.stability_limit(self.rho)
 
     # --- stepping ---------------------------------------------------------------------------
-    def advance(self, n_steps):
+    def advance(self, n_steps, _until_dt_changes=False):
         """Take ``n_steps`` steps; the time spent is added to ``wall`` (the stepping loop alone)."""
         system = self.system
         comm = system.comm
@@ -401,8 +417,20 @@ class Simulation:
             if t < self.initial_layer - 1e-9 * self.dt:
                 self._layer_step(self.dt)
             else:
-                if self.stages_every and self.step_count % self.stages_every == 0 and self.step_count:
-                    self._update_stages()
+                if self.adapt_every and (self.step_count - self._n0) % self.adapt_every == 0 \
+                        and self.step_count > self._n0:
+                    if self._prev_step != self.step_count:  # adapt from a checked state only
+                        problem = system.state_check()
+                        if problem is not None:
+                            self.wall += time.perf_counter() - t_start
+                            self._fail(problem)
+                        for saved, current in zip(prev, arrays):
+                            saved[:] = current
+                        self._prev_step = self.step_count
+                    dt_before = self.dt
+                    self._adapt()
+                    if _until_dt_changes and self.dt != dt_before:
+                        break  # advance_to recounts the steps left with the new dt
                 try:
                     step(self.dt)
                 except NewtonFailure as exc:  # raised on every rank together (its norms are global)
@@ -446,7 +474,9 @@ class Simulation:
         """Step to the step nearest ``t_target`` (``t`` says where the run is)."""
         n = round((t_target - self.t) / self.dt)
         check(n >= 0, "t", f"target time must not be before the current time {self.t}", t_target)
-        self.advance(n)
+        while n > 0:
+            self.advance(n, _until_dt_changes=True)
+            n = round((t_target - self.t) / self.dt)
 
     def _progress(self, seconds, steps):
         if self.system.comm.rank != 0 or steps <= 0:
@@ -490,7 +520,8 @@ class Simulation:
         state = self.system.gather_state()
         if state is not None:
             integrator_state = getattr(self.integrator, "state", dict)()
-            state.update(t=self.t, t0=self.t0, steps=self.step_count, dt=self.dt, integrator=self.integrator.name,
+            state.update(t=self.t, t0=self.t0, steps=self.step_count, steps0=self._n0, dt=self.dt,
+                         integrator=self.integrator.name,
                          **{f"integrator__{k}": v for k, v in integrator_state.items()}, **self.metadata, **extra)
             save_npz_atomic(path, **state)
         return path
@@ -521,6 +552,9 @@ class Simulation:
         self.dt = float(data["dt"])
         self.t0 = float(data["t0"])
         self.step_count = int(data["steps"])
+        self._n0 = int(data["steps0"]) if "steps0" in data else 0
+        if self.adapt_every:
+            self.adapt_every = max(1, round(self._adapt_time / self.dt))
         self.system.clock.t = self.t
         self._prev = self.system.copy_state()
         self._prev_step = self.step_count

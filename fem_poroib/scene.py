@@ -236,14 +236,14 @@ class TimeSpec:
     dt: float = None
     integrator: str = "explicit-euler"  # a name in fem_poroib.integrators.INTEGRATORS
     initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
-    stages_every: float = 0.0  # rkc2: simulated time between re-estimates of ρ and the stages (0: once)
+    adapt_every: float = 0.0  # rkc2: simulated time between re-estimates of ρ and the stages (0: once)
 
     def __post_init__(self):
         from .integrators import INTEGRATORS
 
         _positive("time.t_end", self.t_end)
         _positive("time.initial_layer", self.initial_layer, allow_zero=True)
-        _positive("time.stages_every", self.stages_every, allow_zero=True)
+        _positive("time.adapt_every", self.adapt_every, allow_zero=True)
         if self.dt is not None:
             _positive("time.dt", self.dt)
             check(self.dt <= self.t_end, "time.dt", "must be <= time.t_end", self.dt)
@@ -252,7 +252,7 @@ class TimeSpec:
 
     def stepping(self):
         """The :class:`~fem_poroib.integrators.Simulation` keywords this table sets (all but dt)."""
-        return {"integrator": self.integrator, "initial_layer": self.initial_layer, "stages_every": self.stages_every}
+        return {"integrator": self.integrator, "initial_layer": self.initial_layer, "adapt_every": self.adapt_every}
 
 
 @dataclass(frozen=True)

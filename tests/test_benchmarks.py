@@ -55,3 +55,22 @@ def test_stability_quick_predicts_the_measured_limit(tmp_path):
         assert c["implicit_failure"] is None and c["dt_implicit"] >= 10 * c["dt_measured"]
         assert c["implicit_vs_explicit"] < 1e-2
     assert min(c["min_angle_deg"] for c in cases) < 15.0  # the bad mesh is bad
+
+
+def test_work_precision_quick(tmp_path):
+    """The report's interface: rows per integrator with N, dt, L2, wall_s; the headline keys."""
+    path = tmp_path / "wp.json"
+    bench("work_precision.py", "--quick", "--repeats", "1", "--json", str(path), "--csv", str(tmp_path / "wp.csv"),
+          "--png", str(tmp_path / "wp.png"))
+    report = json.loads(path.read_text())
+    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "backward-euler", "sdirk2"}
+    for name, rows in report["rows"].items():
+        assert rows and all({"N", "dt", "L2", "wall_s"} <= set(r) for r in rows)
+        assert all(0 < r["L2"] < 0.05 and r["wall_s"] > 0 for r in rows), name
+    assert set(report["time_to_L2_1e-4"]) == set(report["rows"])
+    # second order: sdirk2 at 0.02 is more accurate than backward Euler at 0.01
+    be = {r["dt"]: r["L2"] for r in report["rows"]["backward-euler"]}
+    sd = {r["dt"]: r["L2"] for r in report["rows"]["sdirk2"]}
+    assert sd[0.02] < 0.2 * be[0.01]
+    assert len(report["kernels"]) >= 6 and (tmp_path / "wp.png").is_file()
+    assert (tmp_path / "wp.csv").read_text().startswith("integrator,N,dt,L2")

@@ -199,7 +199,7 @@ def test_rkc_restart_keeps_stages(tmp_path):
     system = build(fluid=False)
     q0 = system.network.q_local.copy()
     dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
-    sim = Simulation(system, integrator="rkc2", dt=20 * dt_e, stages_every=40 * dt_e)
+    sim = Simulation(system, integrator="rkc2", dt=20 * dt_e, adapt_every=40 * dt_e)
     sim.integrator.set_stages(sim.integrator.stages + 3)  # as if a re-estimate had raised them
     sim.advance(1)
     sim.checkpoint(tmp_path / "c.npz")
@@ -207,7 +207,7 @@ def test_rkc_restart_keeps_stages(tmp_path):
     sim.advance(4)  # re-estimates at steps 2 and 4 bring the stages back down
     straight = system.network.q_local.copy()
     system.network.q_local[:] = q0
-    again = Simulation(system, integrator="rkc2", dt=20 * dt_e, stages_every=40 * dt_e)
+    again = Simulation(system, integrator="rkc2", dt=20 * dt_e, adapt_every=40 * dt_e)
     again.restore(tmp_path / "c.npz")
     assert again.integrator.stages == saved
     again.advance(4)
@@ -223,3 +223,28 @@ def test_sparse_checks_restore_the_last_checked_state(tmp_path):
         sim.advance(10_000)
     assert sim.step_count > 0 and sim.step_count % 7 == 0 and np.all(np.isfinite(system.network.q_owned))
     assert system.state_check() is None
+
+
+def test_auto_dt_follows_the_state(tmp_path):
+    """A 50% expanded neo-Hookean disk is stiffer than at rest: with dt auto and adapt_every the step
+    is re-chosen as it relaxes (it grows here), the clock stays right, and a restart continues."""
+    net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 32))
+    net.set_displacement(lambda s: 0.5 * (s - 0.5))
+    system = PoroelasticSystem(net, [HyperelasticForce(net, neo_hookean(0.05, 0.05))], xi=1.0)
+    q0 = net.q_local.copy()
+    sim = Simulation(system, adapt_every=0.01, checkpoint_path=tmp_path / "c.npz")
+    first = sim.dt
+    sim.advance_to(0.3)
+    assert sim.dt_changes and sim.dt > first and abs(sim.t - 0.3) <= sim.dt / 2
+    assert sim.dt == nice_dt(0.5 * sim.dt_stable) and sim.dt_changes[-1][2] == sim.dt
+    straight = net.q_local.copy()
+    # the same run with a checkpoint half way and a restart
+    net.q_local[:] = q0
+    sim = Simulation(system, adapt_every=0.01)
+    sim.advance_to(0.15)
+    sim.checkpoint(tmp_path / "h.npz")
+    net.q_local[:] = q0
+    again = Simulation(system, adapt_every=0.01)
+    again.restore(tmp_path / "h.npz")
+    again.advance_to(0.3)
+    assert np.array_equal(net.q_local, straight)

@@ -74,6 +74,10 @@ def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
         (lambda t: t.replace('update = "exact"', "").replace("period = 100.0\n\n[time]", 'period = 100.0\nupdate = "rk4"\n\n[time]'),
          r"adhesions\.adhesion\.update: must be one of exact, explicit"),
         (lambda t: t.replace("wavelength = 1200.0, period", "period"), r"networks\.cytoskeleton\.active: must be \{ A ="),
+        (lambda t: t.replace('integrator = "rkc2"', 'integrator = "rk4"'),
+         r"time\.integrator: must be one of explicit-euler, heun, rkc2, backward-euler, sdirk2"),
+        (lambda t: t.replace("initial_layer = 0.05", "initial_layer = -1.0"),
+         r"time\.initial_layer: must be a finite number >= 0"),
     ],
 )
 def test_bad_crawl_scenes(tmp_path, edit, message):
@@ -180,3 +184,18 @@ def test_crawl_scene_restart_is_bit_identical(tmp_path):
     assert "adhesion__X" in a.files and not np.array_equal(a["adhesion__X"], h["adhesion__X"])
     for key in ("adhesion__X", "cytoskeleton__q"):
         assert np.array_equal(a[key], b[key])
+
+
+def test_poroelastic_crawl_restart_with_rkc2_is_bit_identical(tmp_path):
+    """rkc2 through the initial layer and its re-estimated stages: a restart continues exactly."""
+    scene = str(DEMOS / "crawl_poroelastic.toml")
+    straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
+    common = ["--set", "time.adapt_every=0.02", "--progress", "0"]
+    assert cli("run", scene, "--t-end", "0.1", "--checkpoint", str(straight), *common).returncode == 0
+    assert cli("run", scene, "--t-end", "0.04", "--checkpoint", str(half), *common).returncode == 0
+    r = cli("run", scene, "--t-end", "0.1", "--restart", str(half), "--checkpoint", str(rest), *common)
+    assert r.returncode == 0, r.stderr
+    a, b = np.load(straight), np.load(rest)
+    assert int(a["steps"]) == int(b["steps"]) == 50 and int(a["integrator__stages"]) >= 10
+    for key in ("adhesion__X", "cytoskeleton__q", "membrane__X"):
+        assert np.array_equal(a[key], b[key]), key

@@ -1,0 +1,211 @@
+"""Work against precision for the relaxing disk at t = 0.1: every integrator over (N, Δt).
+
+Problem: `demos/radial_relaxation.py` (paper Sec. 3: R = 0.3, neo-Hookean μ_E = λ_E = 0.05, ξ = 1,
+fluid μ = 1, 4-point kernel, mesh edge 1/N), error = normalised L2 displacement error at t = 0.1
+against the exact Bessel series.  Wall time = the stepping loop alone (mesh, JIT compilation and
+the first evaluation are outside it; a Newton factorisation is inside), the median of
+``--repeats`` runs (one run at N = 256).  Δt: for the explicit schemes the default step (the
+largest round value below half the estimated limit, ``auto``) and fractions of it; for the
+implicit ones fixed steps from 0.02 down.  The delta kernels are compared at N = 64.
+
+Headlines: (a) per integrator the least wall time over its (N, Δt) to reach L2 ≤ 1e-4, (b) at
+N = 256, the least wall time to reach the explicit scheme's error there (within 10%).
+
+    python3 benchmarks/work_precision.py --json out/work_precision.json --csv out/work_precision.csv \
+        --png out/work_precision.png
+    python3 benchmarks/work_precision.py --quick --json out/wp_quick.json
+"""
+
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mpi4py import MPI  # noqa: E402
+
+T_END = 0.1
+TARGET = 1e-4
+FULL = {  # integrator: (grids, steps); "auto/k" is the default explicit step divided by k
+    "explicit-euler": ((32, 64, 128, 256), ("auto", "auto/2", "auto/4")),
+    "heun": ((32, 64, 128, 256), ("auto", "auto/2")),
+    "rkc2": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),
+    "backward-euler": ((32, 64, 128, 256), (0.01, 0.005, 0.0025, 0.00125)),
+    "sdirk2": ((32, 64, 128, 256), (0.02, 0.01, 0.005, 0.0025)),
+}
+QUICK = {name: ((32,), steps[:2]) for name, (_, steps) in FULL.items()}
+BIG = 256  # one run per point here (a run takes up to a minute)
+
+
+def load_demo():
+    from fem_poroib.cli import load_script
+
+    return load_script(ROOT / "demos" / "radial_relaxation.py")
+
+
+def one(demo, N, integrator, dt, kernel, repeats):
+    """(rows of repeated runs) for one point: L2 at T_END, wall seconds, steps, dt used."""
+    from fem_poroib.reference import RadialExact
+
+    walls = []
+    for _ in range(repeats):
+        sim, problem = demo.setup(N=N, kernel=kernel, dt=dt, integrator=integrator)
+        sim.advance_to(T_END)
+        walls.append(sim.wall)
+    l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)
+    row = {"N": N, "dt": sim.dt, "L2": l2, "Linf": linf, "wall_s": statistics.median(walls), "steps": sim.step_count,
+           "runs": repeats, "kernel": kernel}
+    if hasattr(sim.integrator, "stats"):
+        row["newton"] = sim.integrator.stats()
+    if getattr(sim.integrator, "stages", None):
+        row["stages"] = sim.integrator.stages
+    return row
+
+
+def explicit_default_dt(demo, N):
+    sim, _ = demo.setup(N=N)
+    return sim.dt
+
+
+def headline(rows, limit):
+    ok = [r for r in rows if r["L2"] <= limit]
+    return min(ok, key=lambda r: r["wall_s"]) if ok else None
+
+
+def plot(report, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    markers = dict(zip(report["rows"], "osD^v<>"))
+    for name, rows in report["rows"].items():
+        for N in sorted({r["N"] for r in rows}):
+            pts = sorted((r["wall_s"], r["L2"]) for r in rows if r["N"] == N)
+            ax[0].loglog(*zip(*pts), marker=markers[name], ls="-", lw=0.8, ms=5,
+                         color=plt.cm.viridis(math.log2(N / 32) / 3), label=f"{name}" if N == 32 else None)
+    ax[0].axhline(TARGET, color="gray", lw=0.6, ls=":")
+    ax[0].set(xlabel="wall time of the stepping loop (s)", ylabel="L2 error at t = 0.1 / q_max",
+              title="work against precision (colour: N = 32 ... 256)")
+    ax[0].legend(fontsize=7)
+    k = report["kernels"]
+    names = [r["kernel"] for r in k]
+    ax[1].bar(np.arange(len(k)) - 0.2, [r["L2"] for r in k], 0.4, label="L2 (explicit, N = 64)")
+    ax[1].set_yscale("log")
+    ax[1].set_xticks(np.arange(len(k)), names, fontsize=8)
+    ax2 = ax[1].twinx()
+    ax2.bar(np.arange(len(k)) + 0.2, [r["wall_s"] for r in k], 0.4, color="C1", label="wall s")
+    ax[1].set_title("delta kernels at N = 64 (blue: L2, orange: wall s)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+    plt.close(fig)
+
+
+def write_csv(report, path):
+    import csv
+    import io
+
+    from fem_poroib.io import save_bytes_atomic
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["integrator", "N", "dt", "L2", "Linf", "wall_s", "steps", "kernel"])
+    for name, rows in report["rows"].items():
+        for r in rows:
+            w.writerow([name, r["N"], r["dt"], r["L2"], r["Linf"], r["wall_s"], r["steps"], r["kernel"]])
+    for r in report["kernels"]:
+        w.writerow([r["integrator"], r["N"], r["dt"], r["L2"], r["Linf"], r["wall_s"], r["steps"], r["kernel"]])
+    save_bytes_atomic(path, buf.getvalue().encode())
+
+
+def main(argv=None):
+    from fem_poroib.cli import ArgumentParser, printer, quiet_logging
+    from fem_poroib.io import save_json_atomic
+    from fem_poroib.kernels import KERNELS
+
+    quiet_logging()
+    parser = ArgumentParser(prog="work_precision.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N = 32 and two steps per integrator (what tests run)")
+    parser.add_argument("--only", nargs="+", default=None, help="integrators to run (default: all)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per point below N = 256 (median)")
+    parser.add_argument("--json", default=None)
+    parser.add_argument("--csv", default=None)
+    parser.add_argument("--png", default=None)
+    args = parser.parse_args(argv)
+    if not 1 <= args.repeats <= 20:
+        parser.error(f"argument --repeats: must be in 1..20, got {args.repeats}")
+    plan = QUICK if args.quick else FULL
+    if args.only:
+        unknown = [n for n in args.only if n not in plan]
+        if unknown:
+            parser.error(f"argument --only: unknown integrator(s) {unknown}; choose from {list(plan)}")
+        plan = {n: plan[n] for n in args.only}
+    comm = MPI.COMM_WORLD
+    say = printer(comm)
+    demo = load_demo()
+    t0 = time.perf_counter()
+    auto = {N: explicit_default_dt(demo, N) for N in sorted({N for grids, _ in plan.values() for N in grids})}
+    report = {"t_end": T_END, "target_L2": TARGET, "rows": {}, "ranks": comm.size}
+    say(f"{'integrator':16s} {'N':>4s} {'dt':>10s} {'L2':>10s} {'wall s':>8s} {'steps':>6s}")
+    for name, (grids, steps) in plan.items():
+        rows = []
+        for N in grids:
+            for spec in steps:
+                dt = auto[N] / int(spec.split("/")[1]) if isinstance(spec, str) and "/" in spec else \
+                    auto[N] if spec == "auto" else float(spec)
+                row = one(demo, N, name, dt, "peskin4", 1 if N >= BIG else args.repeats)
+                rows.append(row)
+                say(f"{name:16s} {N:4d} {row['dt']:10.3g} {row['L2']:10.3e} {row['wall_s']:8.3f} {row['steps']:6d}")
+        report["rows"][name] = rows
+    kernel_N = 32 if args.quick else 64
+    report["kernels"] = []
+    for kernel in sorted(KERNELS):
+        for name, dt in (("explicit-euler", auto[kernel_N]), ("sdirk2", 0.005)):
+            if name in plan:
+                row = one(demo, kernel_N, name, dt, kernel, args.repeats)
+                row["integrator"] = name
+                report["kernels"].append(row)
+                say(f"kernel {kernel:10s} {name:14s} N = {kernel_N}: L2 {row['L2']:.3e}, {row['wall_s']:.3f} s")
+    # headlines
+    report["time_to_L2_1e-4"] = {}
+    for name, rows in report["rows"].items():
+        best = headline(rows, TARGET)
+        report["time_to_L2_1e-4"][name] = best["wall_s"] if best else None
+        report.setdefault("best_to_L2_1e-4", {})[name] = best
+    big = [r for r in report["rows"].get("explicit-euler", []) if r["N"] == BIG and r["dt"] == auto.get(BIG)]
+    if big:
+        ref = big[0]["L2"]
+        report["explicit_L2_at_256"] = ref
+        report["time_to_match_explicit_at_256"] = {}
+        for name, rows in report["rows"].items():
+            best = headline([r for r in rows if r["N"] == BIG], 1.1 * ref)
+            report["time_to_match_explicit_at_256"][name] = best["wall_s"] if best else None
+    report["total_s"] = time.perf_counter() - t0
+    say("time to L2 <= 1e-4: " + ", ".join(f"{k} {v:.3g} s" if v else f"{k} not reached"
+                                             for k, v in report["time_to_L2_1e-4"].items()))
+    if "time_to_match_explicit_at_256" in report:
+        say(f"at N = 256 (explicit L2 {report['explicit_L2_at_256']:.3e}): " + ", ".join(
+            f"{k} {v:.3g} s" if v else f"{k} not reached" for k, v in report["time_to_match_explicit_at_256"].items()))
+    if comm.rank == 0:
+        if args.json:
+            save_json_atomic(args.json, report)
+        if args.csv:
+            write_csv(report, Path(args.csv))
+        if args.png:
+            plot(report, Path(args.png))
+    return 0
+
+
+if __name__ == "__main__":
+    from fem_poroib.cli import run_main
+
+    run_main(main)
