@@ -14,8 +14,9 @@ in a rotating background flow.
   the prediction is the smaller).  `dt_predicted_system` is 2/ρ of the whole linearised system,
   fluid included (power iteration on finite differences of the velocities).
 * measured: the limit between the largest Δt for which forward Euler runs 400 predicted steps with
-  the elastic energy never above its initial value (a small random perturbation excites every
-  mode) and the smallest for which it does not, bracketed to 2% by bisection (the bracket's middle).
+  bounded energy (never above twice the largest of a run at a quarter of the predicted step: the
+  initial energy for a relaxing disk; a small random perturbation excites every mode) and the
+  smallest for which it does not, bracketed to 2% by bisection (the bracket's middle).
 * implicit: SDIRK2 (fluid lagged) over half the slowest relaxation time ξR²/(2μ_E + λ_E) in 20
   steps, against forward Euler at half its measured limit: the step an accuracy target sets,
   its difference from the explicit run and both wall times.
@@ -113,39 +114,48 @@ def reset(system, q0, noise):
     net.update_ghosts()
 
 
-def runs_bounded(system, force, q0, noise, dt, t_end):
-    """Forward Euler to t_end: True if it finishes with the elastic energy never above its initial value."""
+def largest_energy(system, force, q0, noise, dt, t_end, bound=math.inf):
+    """Forward Euler to t_end: the largest elastic energy seen (every 20 steps), or inf if the run
+    stopped unstable or the energy passed ``bound``."""
     reset(system, q0, noise)
     sim = Simulation(system, dt=dt, check_every=10)
-    E0 = force.energy()
+    E = force.energy()
     n = max(1, round(t_end / dt))
     try:
         for done in range(0, n, 20):
             sim.advance(min(20, n - done))
-            if not force.energy() <= E0 * (1 + 1e-12):
-                return False
+            E = max(E, force.energy())
+            if not E <= bound:
+                return math.inf
     except InstabilityError:
-        return False
-    return True
+        return math.inf
+    return E
 
 
-def measure(system, force, q0, noise, guess, t_end, precision=1.02):
+def runs_bounded(system, force, q0, noise, dt, t_end, E_ref):
+    """True if forward Euler at dt runs to t_end with the energy never above twice the largest of
+    a run at a quarter of the predicted step (the initial energy for a relaxing disk; in a flow
+    that strains it, what the flow does)."""
+    return largest_energy(system, force, q0, noise, dt, t_end, bound=2.0 * E_ref) < math.inf
+
+
+def measure(system, force, q0, noise, guess, t_end, E_ref, precision=1.02):
     """(largest stable, smallest unstable) Δt found by bisection in log Δt, starting from an
     uneven bracket around the guess (so no midpoint falls on the guess itself)."""
     lo, hi = guess / 3.0, 2.5 * guess
     for _ in range(6):
-        if runs_bounded(system, force, q0, noise, lo, t_end):
+        if runs_bounded(system, force, q0, noise, lo, t_end, E_ref):
             break
         hi, lo = lo, lo / 2
     else:
         return None, None
     for _ in range(6):
-        if not runs_bounded(system, force, q0, noise, hi, t_end):
+        if not runs_bounded(system, force, q0, noise, hi, t_end, E_ref):
             break
         lo, hi = hi, hi * 2
     while hi / lo > precision:
         mid = math.sqrt(lo * hi)
-        if runs_bounded(system, force, q0, noise, mid, t_end):
+        if runs_bounded(system, force, q0, noise, mid, t_end, E_ref):
             lo = mid
         else:
             hi = mid
@@ -195,7 +205,8 @@ def study(case, comm):
     rho1 = system.spectral_radius()
     predicted = 2.0 / max(lam0, lam1)
     predicted_system = 2.0 / max(rho0, rho1)
-    lo, hi = measure(system, force, q0, noise, predicted, t_end)
+    E_ref = largest_energy(system, force, q0, noise, predicted / 4, t_end)
+    lo, hi = measure(system, force, q0, noise, predicted, t_end, E_ref)
     measured = math.sqrt(lo * hi) if lo else None  # the bracket's middle: within 1% of both ends
     row = {"case": case["name"], **{k: case[k] for k in BASE}, "nodes": net.n_global,
            "min_angle_deg": meshes.min_angle_degrees(msh),

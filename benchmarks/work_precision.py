@@ -6,7 +6,9 @@ against the exact Bessel series.  Wall time = the stepping loop alone (mesh, JIT
 the first evaluation are outside it; a Newton factorisation is inside), the median of
 ``--repeats`` runs (one run at N = 256).  Δt: for the explicit schemes the default step (the
 largest round value below half the estimated limit, ``auto``) and fractions of it; for the
-implicit ones fixed steps from 0.02 down.  The delta kernels are compared at N = 64.
+implicit ones and rkc2 fixed steps from 0.02 down; ``rkc2-layer`` is rkc2 with the first 0.01
+in forward-Euler substeps (the initial data's boundary layer excites the stiff modes, which rkc2
+damps only weakly).  The delta kernels are compared at N = 64.
 
 Headlines: (a) per integrator the least wall time over its (N, Δt) to reach L2 ≤ 1e-4, (b) at
 N = 256, the least wall time to reach the explicit scheme's error there (within 10%).
@@ -35,6 +37,7 @@ FULL = {  # integrator: (grids, steps); "auto/k" is the default explicit step di
     "explicit-euler": ((32, 64, 128, 256), ("auto", "auto/2", "auto/4")),
     "heun": ((32, 64, 128, 256), ("auto", "auto/2")),
     "rkc2": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),
+    "rkc2-layer": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),  # rkc2 with the first 0.01 in Euler substeps
     "backward-euler": ((32, 64, 128, 256), (0.01, 0.005, 0.0025, 0.00125)),
     "sdirk2": ((32, 64, 128, 256), (0.02, 0.01, 0.005, 0.0025)),
 }
@@ -48,13 +51,18 @@ def load_demo():
     return load_script(ROOT / "demos" / "radial_relaxation.py")
 
 
+LAYER = 0.01  # "rkc2-layer": the initial layer in forward-Euler substeps (the disk's boundary layer)
+
+
 def one(demo, N, integrator, dt, kernel, repeats):
     """(rows of repeated runs) for one point: L2 at T_END, wall seconds, steps, dt used."""
     from fem_poroib.reference import RadialExact
 
     walls = []
+    layer = LAYER if integrator == "rkc2-layer" else 0.0
     for _ in range(repeats):
-        sim, problem = demo.setup(N=N, kernel=kernel, dt=dt, integrator=integrator)
+        sim, problem = demo.setup(N=N, kernel=kernel, dt=dt, integrator=integrator.replace("-layer", ""),
+                                  initial_layer=layer)
         sim.advance_to(T_END)
         walls.append(sim.wall)
     l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)

@@ -205,7 +205,7 @@ def main(argv=None):
     sim.t_end = t_end
     names = ", ".join(f"{b.name} ({b.structure.n_owned if hasattr(b.structure, 'seg0') else b.structure.n_global})"
                       for b in built.system.bodies)
-    say(f"{scene.name}: {names}; dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
+    say(f"{scene.name}: {names}; {integrator_label(sim)}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
     recorder = Recorder(built)
     u, p = recorder.sample(0.0)
     recorder.snapshot(0.0, p)
@@ -229,7 +229,8 @@ def main(argv=None):
             outputs.close()  # what was written so far stays readable
     summary = recorder.summary()
     summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
-                   measured_wall_s=time.perf_counter() - wall0)
+                   measured_wall_s=time.perf_counter() - wall0, integrator=sim.integrator.name,
+                   stages=getattr(sim.integrator, "stages", 1), ms_per_step=sim.ms_per_step())
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"pressure jump {summary['pressure_jump_initial']:.4g} -> {summary['pressure_jump_final']:.4g} "
         f"({summary['pressure_jump_drop_percent']:.1f}% drop), pressure-drop peak at t = {summary['peak_delay_s']:.3g} s, "

@@ -63,7 +63,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0):
+          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0):
     problem = problem or RadialProblem()
     check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N",
           f"grid size must be an even integer in [16, {MAX_N}]", N)
@@ -89,7 +89,7 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
                              "none: give a number")
     sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
                      checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every,
-                     adapt_every=adapt_every)
+                     adapt_every=adapt_every, initial_layer=initial_layer)
     return sim, problem
 
 

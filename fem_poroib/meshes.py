@@ -66,17 +66,28 @@ def from_geo(comm, path, parameters, gdim=2):
     return msh
 
 
+# gmsh options are global and outlive gmsh.clear(): a .geo that sets one changes every mesh made
+# after it.  These (every option our sources set) are put back after each mesh.
+_SCOPED_OPTIONS = ("Mesh.Algorithm", "Mesh.CharacteristicLengthMin", "Mesh.CharacteristicLengthMax",
+                   "Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromCurvature", "Mesh.MeshSizeFromPoints")
+
+
 def _mesh_on_root(gmsh, path, parameters, gdim):
     if not path.is_file():
         raise ParameterError("mesh", "gmsh source file not found", str(path))
     gmsh.clear()
-    for key, value in parameters.items():
-        gmsh.onelab.setNumber(f"Parameters/{key}", [float(value)])
-    gmsh.open(str(path))
-    if not gmsh.model.getPhysicalGroups(gdim):
-        kind = {2: "Physical Surface", 3: "Physical Volume"}[gdim]
-        raise ParameterError("mesh", f"the source has no {kind} (a {gdim}-D network needs one)", str(path))
-    gmsh.model.mesh.generate(gdim)
+    saved = {name: gmsh.option.getNumber(name) for name in _SCOPED_OPTIONS}
+    try:
+        for key, value in parameters.items():
+            gmsh.onelab.setNumber(f"Parameters/{key}", [float(value)])
+        gmsh.open(str(path))
+        if not gmsh.model.getPhysicalGroups(gdim):
+            kind = {2: "Physical Surface", 3: "Physical Volume"}[gdim]
+            raise ParameterError("mesh", f"the source has no {kind} (a {gdim}-D network needs one)", str(path))
+        gmsh.model.mesh.generate(gdim)
+    finally:
+        for name, value in saved.items():
+            gmsh.option.setNumber(name, value)
 
 
 _MAX_NODES = 2e7

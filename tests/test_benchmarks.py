@@ -63,7 +63,7 @@ def test_work_precision_quick(tmp_path):
     bench("work_precision.py", "--quick", "--repeats", "1", "--json", str(path), "--csv", str(tmp_path / "wp.csv"),
           "--png", str(tmp_path / "wp.png"))
     report = json.loads(path.read_text())
-    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "backward-euler", "sdirk2"}
+    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "backward-euler", "sdirk2"}
     for name, rows in report["rows"].items():
         assert rows and all({"N", "dt", "L2", "wall_s"} <= set(r) for r in rows)
         assert all(0 < r["L2"] < 0.05 and r["wall_s"] > 0 for r in rows), name

@@ -70,3 +70,24 @@ def test_bad_disk_parameters():
         meshes.disk(MPI.COMM_SELF, R=0.3, h=0.5)
     with pytest.raises(ParameterError, match="^R:"):
         meshes.disk(MPI.COMM_SELF, R=-0.3)
+
+
+def test_gmsh_options_do_not_leak_between_sources():
+    """A .geo that sets global gmsh options (the graded disk's size field) leaves later meshes alone."""
+    from fem_poroib.structures import Network
+
+    before = Network(meshes.disk(MPI.COMM_WORLD, h=1 / 32)).n_global
+    graded = meshes.graded_disk(MPI.COMM_WORLD, h=1 / 32, ratio=4.0)
+    after = Network(meshes.disk(MPI.COMM_WORLD, h=1 / 32)).n_global
+    assert before == after and Network(graded).n_global < before / 2
+
+
+def test_jiggled_mesh_is_bad_but_valid():
+    msh = meshes.disk(MPI.COMM_WORLD, h=1 / 32)
+    bad = meshes.jiggled(msh, fraction=0.45, seed=1)
+    assert meshes.min_angle_degrees(bad) < 15.0 < meshes.min_angle_degrees(msh)
+    from fem_poroib.structures import Network
+
+    a, b = Network(msh), Network(bad)
+    assert a.n_global == b.n_global and abs(a.reference_volume - b.reference_volume) < 1e-12  # boundary kept
+    assert b.min_jacobian() > 0
