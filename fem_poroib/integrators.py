@@ -560,11 +560,30 @@ class Simulation:
         self._prev_step = self.step_count
 
     # --- failure ----------------------------------------------------------------------------
+    @staticmethod
+    def _culprit(bad, good):
+        """'; the force that grew most: ...' from the force sizes at the bad and the last good state."""
+        growth = {}
+        for label, size in bad.items():
+            before = good.get(label, 0.0)
+            growth[label] = math.inf if not math.isfinite(size) else size / before if before > 0 else \
+                (math.inf if size > 0 else 0.0)
+        if not growth or max(growth.values()) <= 1.0:
+            return ""
+        label = max(growth, key=lambda k: (growth[k], bad[k]))
+        size = bad[label]
+        how = "NaN/Inf" if not math.isfinite(size) else f"largest nodal force {size:.3g}, {growth[label]:.3g} times " \
+            "its value at the last good state"
+        return f"; the force that grew most: {label} ({how})"
+
     def _fail(self, what):
         bad_step, bad_t = self.step_count, self.t
         first_unchecked = self._prev_step + 1
+        bad_sizes = self.system.force_sizes()
         self.system.set_state(self._prev)
+        self.system.sync()
         self.step_count = self._prev_step
+        culprit = self._culprit(bad_sizes, self.system.force_sizes())
         where = "not written (no output file given)"
         if self.failure_path is not None:
             self.checkpoint(self.failure_path)
@@ -577,7 +596,7 @@ class Simulation:
             f"unstable at step {bad_step} (t = {bad_t:.6g})"
             + (f" (found by the check every {self.check_every} steps; step {first_unchecked - 1} was the last "
                "checked good one)" if bad_step > first_unchecked else "")
-            + f": {what}; likely cause: time step dt = {self.dt:.3g} "
+            + f": {what}{culprit}; likely cause: time step dt = {self.dt:.3g} "
             f"above the stability limit (estimated largest stable dt at the last good state: {dt_est}) "
             f"or a force too large for the mesh; last good state (step {self.step_count}, t = {self.t:.6g}): {where}"
         )

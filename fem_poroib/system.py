@@ -36,6 +36,7 @@ added to every body's velocity: it carries the structures but is not a force on 
 Phase timings (``timers``) are accumulated on every evaluation.
 """
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -259,6 +260,27 @@ class ImmersedSystem:
         for a, arr in zip(self.state_arrays(), saved):
             a[:] = arr
 
+    def force_sizes(self):
+        """{label: largest nodal force} of every force term at the current state (collective; NaN
+        counts as infinite): what ``Simulation`` compares to name the force that blew up."""
+        names = {id(b.structure): b.name for b in self.bodies}
+        sizes = {}
+        for k, term in enumerate(self.forces):
+            try:
+                with np.errstate(all="ignore"):
+                    result = term.compute()
+                    arrays = result.values() if isinstance(result, dict) else [result]
+                    local = max((float(np.max(np.abs(a))) if a.size else 0.0 for a in arrays), default=0.0)
+            except (FloatingPointError, ValueError, ZeroDivisionError):
+                local = math.inf
+            local = math.inf if local != local else local
+            target = getattr(term, "acts_on", None)
+            label = f"{type(term).__name__}" + (f" on {names.get(id(target), '?')}" if target is not None else "")
+            if label in sizes:
+                label += f" #{k}"
+            sizes[label] = self.comm.allreduce(local, op=MPI.MAX) if self.comm.size > 1 else local
+        return sizes
+
     def state_check(self):
         """None if every structure is usable, else what is wrong (collective)."""
         if self.fluid is not None:
@@ -268,10 +290,10 @@ class ImmersedSystem:
             if lost:
                 self.fluid.transfer.lost = False
                 return "a structure's points left the grid (NaN/Inf or beyond 1e12 box lengths)"
-        for part in [b.structure for b in self.bodies] + self.exact:
+        for name, part in self._named_parts():
             problem = part.state_check()
             if problem is not None:
-                return problem
+                return problem if name in problem else f"{name}: {problem}"
         return None
 
     def gather_state(self):

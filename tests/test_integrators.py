@@ -77,6 +77,7 @@ def test_unstable_run_stops_with_message(tmp_path):
         sim.advance(10_000)
     msg = str(info.value)
     assert "unstable at step" in msg and "estimated largest stable dt" in msg and str(path) in msg
+    assert "the force that grew most: HyperelasticForce on network" in msg  # which force blew up
     if net.comm.rank == 0:
         saved = np.load(path)
         assert np.all(np.isfinite(saved["q"]))
