@@ -100,3 +100,56 @@ def test_sdirk2_is_second_order_in_the_fluid(coupling):
 
     e1, e2 = _errors(lambda system: SDIRK2(system, coupling=coupling), (8.0, 4.0), fluid=True)
     assert 3.5 < e1 / e2 < 4.6, (e1, e2)
+
+
+@pytest.mark.parametrize("model", ["neo-hookean", "spring"])
+def test_hessian_eigenvalue_predicts_the_network_limit(model):
+    """Without a fluid the network operator (ξW)⁻¹K is the whole linearisation: its largest eigenvalue
+    (UFL Hessian, lumped mass) equals the power-iteration estimate on the velocities."""
+    from fem_poroib.implicit import elastic_spectral_radius
+
+    net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 32))
+    net.set_displacement(lambda s: 1e-4 * (s - 0.5))
+    force = HyperelasticForce(net, neo_hookean(0.05, 0.05)) if model == "neo-hookean" else SpringForce(net, 0.05)
+    system = PoroelasticSystem(net, [force], xi=2.0)
+    lam = elastic_spectral_radius(net, force, 2.0)
+    assert abs(lam / system.spectral_radius() - 1) < 0.01
+
+
+def test_implicit_in_parallel_matches_serial(tmp_path):
+    """SDIRK2 (Newton with MUMPS) under mpirun -n 2 gives the serial displacement to 1e-10."""
+    from helpers import launch
+
+    root = __import__("pathlib").Path(__file__).resolve().parent.parent
+    saves = {}
+    for n in (1, 2):
+        saves[n] = tmp_path / f"r{n}.npz"
+        r = launch([root / "demos" / "radial_relaxation.py", "--N", "32", "--integrator", "sdirk2", "--dt", "0.01",
+                    "--t-end", "0.05", "--save", saves[n]], nproc=n)
+        assert r.returncode == 0, r.stderr
+    a, b = np.load(saves[1]), np.load(saves[2])
+    assert a["q"].shape == b["q"].shape and np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()
+
+
+def test_every_hard_case_runs_implicitly_or_stops_with_the_documented_error():
+    """Each case of benchmarks/stability.py (on a coarser grid) at 40x its explicit limit with SDIRK2."""
+    import sys
+
+    from fem_poroib.errors import InstabilityError
+    from fem_poroib.implicit import SDIRK2, elastic_spectral_radius
+
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent.parent / "benchmarks"))
+    import stability
+
+    for case in stability.CASES:
+        case = dict(case, N=min(case["N"], 32))
+        system, force, q0, noise, _ = stability.build(case, MPI.COMM_WORLD)
+        stability.reset(system, q0, noise)
+        dt = 40 * 2.0 / elastic_spectral_radius(system.network, force, case["xi"])
+        sim = Simulation(system, integrator=SDIRK2(system), dt=dt)
+        try:
+            sim.advance(5)
+        except InstabilityError as exc:  # allowed, with the documented message
+            assert "unstable at step" in str(exc) and "last good state" in str(exc), case["name"]
+            continue
+        assert np.all(np.isfinite(system.network.q_owned)) and system.state_check() is None, case["name"]
