@@ -75,6 +75,25 @@ def one(demo, N, integrator, dt, kernel, repeats):
     return row
 
 
+def _step(spec, auto):
+    """A plan's step: a number, or the explicit default step ``auto``, ``auto/K``, ``auto*K``."""
+    spec = str(spec)
+    if spec == "auto":
+        return auto
+    if spec.startswith("auto/"):
+        return auto / float(spec[5:])
+    if spec.startswith("auto*"):
+        return auto * float(spec[5:])
+    return float(spec)
+
+
+def _valid_spec(spec):
+    try:
+        return 0 < _step(spec, 1.0) < math.inf
+    except ValueError:
+        return False
+
+
 def explicit_default_dt(demo, N):
     sim, _ = demo.setup(N=N)
     return sim.dt
@@ -145,6 +164,9 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="N = 32 and two steps per integrator (what tests run)")
     parser.add_argument("--only", nargs="+", default=None, help="integrators to run (default: all)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per point below N = 256 (median)")
+    parser.add_argument("--grids", type=int, nargs="+", default=None, help="grid sizes instead of the plan's")
+    parser.add_argument("--dts", nargs="+", default=None,
+                        help="steps instead of the plan's: numbers, or auto, auto/K, auto*K (the explicit default step)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--csv", default=None)
     parser.add_argument("--png", default=None)
@@ -152,6 +174,14 @@ def main(argv=None):
     if not 1 <= args.repeats <= 20:
         parser.error(f"argument --repeats: must be in 1..20, got {args.repeats}")
     plan = QUICK if args.quick else FULL
+    for N in args.grids or ():
+        if not (16 <= N <= 1024 and N % 2 == 0):
+            parser.error(f"argument --grids: grid sizes must be even and in [16, 1024], got {N}")
+    for spec in args.dts or ():
+        if not _valid_spec(spec):
+            parser.error(f"argument --dts: must be a number > 0, auto, auto/K or auto*K, got {spec}")
+    if args.grids or args.dts:
+        plan = {name: (tuple(args.grids or grids), tuple(args.dts or steps)) for name, (grids, steps) in plan.items()}
     if args.only:
         unknown = [n for n in args.only if n not in plan]
         if unknown:
@@ -168,15 +198,14 @@ def main(argv=None):
         rows = []
         for N in grids:
             for spec in steps:
-                dt = auto[N] / int(spec.split("/")[1]) if isinstance(spec, str) and "/" in spec else \
-                    auto[N] if spec == "auto" else float(spec)
+                dt = _step(spec, auto[N])
                 row = one(demo, N, name, dt, "peskin4", 1 if N >= BIG else args.repeats)
                 rows.append(row)
                 say(f"{name:16s} {N:4d} {row['dt']:10.3g} {row['L2']:10.3e} {row['wall_s']:8.3f} {row['steps']:6d}")
         report["rows"][name] = rows
     kernel_N = 32 if args.quick else 64
     report["kernels"] = []
-    for kernel in sorted(KERNELS):
+    for kernel in sorted(KERNELS) if not (args.grids or args.dts) else ():  # targeted runs skip the kernels
         for name, dt in (("explicit-euler", auto[kernel_N]), ("sdirk2", 0.005)):
             if name in plan:
                 row = one(demo, kernel_N, name, dt, kernel, args.repeats)
