@@ -19,6 +19,11 @@
 #
 #     python3 demos/convergence.py [--quick] [--models neo-hookean spring linear] [--out out/convergence]
 #     mpirun -n 2 python3 demos/convergence.py
+#     python3 demos/convergence.py --dim 3 --models neo-hookean --N 16 32 64 --t-end 0.05 --out out/convergence3d
+#
+# In 3-D (a ball of radius 0.3 in the unit cube) the reference is the spherical equation
+# ξ q_t = (2μ_E + λ_E)(q_rr + 2q_r/r − 2q/r²) with (2μ_E + λ_E) q_r + 2λ_E q/r = 0 at r = R and its
+# spherical-Bessel series, and Δt_N = 10⁻³ (16/N)².
 
 # +
 import csv
@@ -36,6 +41,7 @@ from fem_poroib.reference import RadialExact, RadialProblem
 
 HERE = Path(__file__).resolve().parent
 DT_32 = 5e-4
+DT_16_3D = 1e-3  # 3-D: about a third of the stable explicit step at N = 16, refined as h² too
 PAPER = {"neo-hookean": "rate slightly above 1", "spring": "rate slightly below 1, errors ~10x the energy model's"}
 
 
@@ -52,9 +58,10 @@ def load_radial():
 
 
 # +
-def run_one(radial, model, N, t_end, sample, comm):
-    problem = RadialProblem()
-    sim, _ = radial.setup(N=N, model=model, dt=DT_32 * (32 / N) ** 2, problem=problem, comm=comm)
+def run_one(radial, model, N, t_end, sample, comm, dim=2):
+    problem = RadialProblem(dim=dim)
+    dt = DT_32 * (32 / N) ** 2 if dim == 2 else DT_16_3D * (16 / N) ** 2
+    sim, _ = radial.setup(N=N, model=model, dt=dt, problem=problem, comm=comm)
     reference = RadialExact(problem)
     times = np.round(np.arange(sample, t_end + 1e-12, sample), 12)
     history = []
@@ -169,12 +176,16 @@ def main(argv=None):
     parser.add_argument("--N", type=int, nargs="+", default=[32, 64, 128, 256])
     parser.add_argument("--t-end", dest="t_end", type=float, default=0.1)
     parser.add_argument("--sample", type=float, default=0.005, help="time between recorded errors")
-    parser.add_argument("--quick", action="store_true", help="N = 32, 64 only (for the tests)")
+    parser.add_argument("--quick", action="store_true", help="N = 32, 64 only (3-D: 16, 24; for the tests)")
+    parser.add_argument("--dim", type=int, choices=(2, 3), default=2, help="3: the ball in the unit cube")
     parser.add_argument("--out", default="out/convergence", help="output folder")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     args = parser.parse_args(argv)
     if args.quick:
-        args.N = [32, 64]
+        args.N = [32, 64] if args.dim == 2 else [16, 24]
+    if args.dim == 3 and "spring" in args.models:
+        check(False, "models", "the spring model is 2-D only; use --models neo-hookean (or linear) in 3-D",
+              " ".join(args.models))
     for N in args.N:
         check(N >= 16 and N % 2 == 0, "N", "grid sizes must be even integers >= 16", N)
     check(len(set(args.N)) >= 2, "N", "a convergence study needs at least two distinct grid sizes", args.N)
@@ -187,7 +198,7 @@ def main(argv=None):
     for model in args.models:
         rows = []
         for N in sorted(args.N):
-            row = run_one(radial, model, N, args.t_end, args.sample, comm)
+            row = run_one(radial, model, N, args.t_end, args.sample, comm, dim=args.dim)
             rows.append(row)
             say(f"{model:12s} N = {N:4d}: {row['points']:6d} nodes, dt = {row['dt']:.3g}, L2 = {row['L2']:.3e}, "
                 f"Linf = {row['Linf']:.3e}, {row['wall_s']:.2f} s")
@@ -195,7 +206,7 @@ def main(argv=None):
         p2, c2 = fit_order(h, [r["L2"] for r in rows])
         pinf, cinf = fit_order(h, [r["Linf"] for r in rows])
         results[model] = {"rows": rows, "order": p2, "constant": c2, "order_Linf": pinf, "constant_Linf": cinf,
-                          "t_end": args.t_end, "paper": PAPER.get(model, "")}
+                          "t_end": args.t_end, "dim": args.dim, "paper": PAPER.get(model, "") if args.dim == 2 else ""}
     if comm.rank == 0:
         table = write_outputs(results, Path(args.out), args.t_end)
         if args.json:

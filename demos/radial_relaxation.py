@@ -47,6 +47,8 @@ from fem_poroib.structures import Network
 from fem_poroib.system import FluidCoupling, PoroelasticSystem
 
 CENTER = (0.5, 0.5)
+CENTER_3D = (0.5, 0.5, 0.5)
+MAX_N_3D = 128  # a 128³ grid and its ball of ~1.4·10⁶ tetrahedra: what one process holds
 MU_FLUID = 1.0
 MAX_N = 2048
 MAX_STEPS = 10**8
@@ -65,17 +67,21 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
           progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0):
     problem = problem or RadialProblem()
-    check(isinstance(N, int) and 16 <= N <= MAX_N and N % 2 == 0, "N",
-          f"grid size must be an even integer in [16, {MAX_N}]", N)
-    if mesh is None:
+    dim = problem.dim
+    top = MAX_N if dim == 2 else MAX_N_3D
+    check(isinstance(N, int) and 16 <= N <= top and N % 2 == 0, "N",
+          f"grid size must be an even integer in [16, {top}] in {dim}-D", N)
+    center = np.asarray(CENTER if dim == 2 else CENTER_3D)
+    if mesh is None and dim == 2:
         msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
-    else:  # a mesh of the same disk from elsewhere (any file meshio reads, or a .geo)
-        msh = meshes.load(comm, mesh)
+    elif mesh is None:
+        msh = meshes.ball(comm, R=problem.R, center=CENTER_3D, h=1.0 / N)
+    else:  # a mesh of the same disk or ball from elsewhere (any file meshio reads, or a .geo)
+        msh = meshes.load(comm, mesh, gdim=dim)
     network = Network(msh)
-    center = np.asarray(CENTER)
     network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
     force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    fluid = FluidCoupling.build(N, mu=mu, L=1.0, kernel=kernel, comm=comm, fft=fft)
+    fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
     meta = {"center": center, "N": N, "model": model, "kernel": kernel}
     stepper = get_integrator(integrator)
@@ -105,7 +111,7 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
 # +
 def errors(sim, problem, reference, t):
     net = sim.system.network
-    q_ref = radial_displacement_field(reference, net.s, CENTER, t)
+    q_ref = radial_displacement_field(reference, net.s, CENTER if net.dim == 2 else CENTER_3D, t)
     e = normalized_errors(net.q_owned, q_ref, net.dA, problem.q_max, comm=net.comm)
     return e["L2"], e["Linf"]
 
@@ -145,7 +151,10 @@ def write_outputs(sim, writers):
 def main(argv=None):
     quiet_logging()
     parser = ArgumentParser(prog="radial_relaxation.py", description=__doc__)
-    parser.add_argument("--N", type=int, default=64, help="grid points per direction (even, >= 16)")
+    parser.add_argument("--N", type=int, default=None,
+                        help="grid points per direction (even, >= 16; default 64 in 2-D, 16 in 3-D)")
+    parser.add_argument("--dim", type=int, choices=(2, 3), default=2,
+                        help="2: the paper's disk; 3: a ball of radius 0.3 in the unit periodic cube")
     parser.add_argument("--model", choices=ELASTICITY_MODELS, default="neo-hookean",
                         help="energy model (neo-hookean, eq. 20; linear, eq. 21) or lattice springs (Sec. 2.2)")
     parser.add_argument("--kernel", choices=sorted(KERNELS), default=DEFAULT_KERNEL)
@@ -179,6 +188,8 @@ def main(argv=None):
     parser.add_argument("--output", default=None,
                         help="folder for ParaView files at the report times: network.xdmf, fluid.pvd")
     args = parser.parse_args(argv)
+    if args.N is None:
+        args.N = 64 if args.dim == 2 else 16
     check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "final time must be finite and > 0", args.t_end)
     check(math.isfinite(args.adapt_every) and args.adapt_every >= 0, "adapt-every", "must be a simulated time >= 0",
           args.adapt_every)
@@ -205,7 +216,7 @@ def main(argv=None):
           args.progress)
     check_writable(checkpoint, "checkpoint", comm)
     t_setup = time.perf_counter()
-    problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi)
+    problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
                          mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
                          checkpoint_path=checkpoint, progress_every=args.progress, integrator=args.integrator,
@@ -221,7 +232,7 @@ def main(argv=None):
     net = sim.system.network
     times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
     steps_needed = round(args.t_end / sim.dt)
-    say(f"radial relaxation: N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
+    say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
     say(f"{integrator_label(sim)}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
@@ -245,7 +256,8 @@ def main(argv=None):
         f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
     if args.save:
         hist = np.asarray(history)
-        state = network_state(net, t=sim.t, center=np.asarray(CENTER), steps=sim.step_count, wall_s=sim.wall,
+        state = network_state(net, t=sim.t, center=np.asarray(CENTER if args.dim == 2 else CENTER_3D),
+                              steps=sim.step_count, wall_s=sim.wall,
                               dt=sim.dt, N=args.N, model=args.model, kernel=args.kernel, ranks=comm.size,
                               times=hist[:, 0], L2=hist[:, 1], Linf=hist[:, 2], reference=args.reference)
         if state is not None:

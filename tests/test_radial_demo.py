@@ -80,6 +80,14 @@ def test_serial_and_parallel_runs_agree(tmp_path):
         (["--N", "100000"], "N"),
         (["--save", "/proc/no/r.npz"], "save"),
         (["--output", "/proc/no"], "output"),
+        (["--dim", "3", "--N", "256"], "N"),
+        (["--dim", "3", "--model", "spring"], "dim"),
+        (["--dim", "4"], "--dim"),
+        (["--integrator", "rk4"], "--integrator"),
+        (["--integrator", "sdirk2"], "dt"),
+        (["--integrator", "rkc2"], "dt"),
+        (["--adapt-every", "-1"], "adapt-every"),
+        (["--dt", "abc"], "dt"),
     ],
 )
 def test_bad_input(args, name):
@@ -185,3 +193,21 @@ def test_sigkill_leaves_the_last_checkpoint_readable(tmp_path):
         steps = int(saved["steps"])
         assert steps > 0 and steps % 10 == 0 and np.all(np.isfinite(saved["q"]))
     assert sorted(f.name for f in tmp_path.iterdir() if not f.name.startswith(".")) == ["ck.npz"]
+
+
+@pytest.mark.parametrize("nproc", [1, 2])
+def test_three_d_run_saves_the_same_keys(tmp_path, nproc):
+    """--dim 3: the ball in the unit cube, the 2-D --save keys with 3 columns, serial = parallel."""
+    saves = {}
+    for n in sorted({1, nproc}):
+        saves[n] = tmp_path / f"b{n}.npz"
+        r = run(["--dim", "3", "--N", "16", "--t-end", "0.02", "--save", str(saves[n])], nproc=n)
+        assert r.returncode == 0, r.stderr
+    a = np.load(saves[1])
+    two_d = {"s", "q", "dA", "t", "center", "steps", "wall_s", "dt", "N", "model", "kernel", "ranks", "times", "L2",
+             "Linf", "reference"}
+    assert two_d <= set(a.files) and a["s"].shape[1] == a["q"].shape[1] == 3 and len(a["center"]) == 3
+    assert a["L2"][-1] < 3e-2  # measured 2.1e-2 at t = 0.02 (9.1e-3 at 0.05)
+    if nproc == 2:
+        b = np.load(saves[2])
+        assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()

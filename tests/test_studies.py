@@ -68,3 +68,15 @@ def test_torque_short(tmp_path):
     assert lin["max_torque"] > 1e6 * nh["max_torque"]
     assert {"max_torque", "max_q_theta"} <= set(lin) and {"max_torque", "max_q_theta"} <= set(nh)
     assert (tmp_path / "torque.png").stat().st_size > 0 and (tmp_path / "rotational_flow.png").stat().st_size > 0
+
+
+def test_convergence_in_three_d_quick(tmp_path):
+    """The ball's study (N = 16, 24): the error falls at about second order, the spring model refused."""
+    path = tmp_path / "c3.json"
+    run("convergence.py", ["--dim", "3", "--quick", "--models", "neo-hookean", "--t-end", "0.02",
+                           "--out", str(tmp_path / "out"), "--json", str(path)], 1)
+    res = json.loads(path.read_text())["neo-hookean"]
+    (a, b) = res["rows"]
+    assert res["dim"] == 3 and b["L2"] < a["L2"] and 1.2 < res["order"] < 3.5
+    r = launch([ROOT / "demos" / "convergence.py", "--dim", "3", "--quick", "--out", str(tmp_path / "o2")])
+    assert r.returncode == 2 and "models" in r.stderr and "Traceback" not in r.stderr
