@@ -368,7 +368,7 @@ class Simulation:
         system = self.system
         if self._layer_substeps is None:
             if self.rho is None:
-                self.rho = system.spectral_radius()
+                self.rho = self._spectral_radius()
             self._layer_substeps = max(1, math.ceil(dt * self.rho / (0.8 * 2.0)))
         m = self._layer_substeps
         t0 = system.clock.t
@@ -381,9 +381,7 @@ class Simulation:
         """Re-estimate ρ at the current state (timers untouched); rkc2 picks its stages, an auto dt
         is re-chosen when the limit has moved enough that another round value fits (a change of dt
         restarts the time origin: t = t0 + (steps since) dt)."""
-        timers, evaluations = dict(self.system.timers), self.system.evaluations
-        self.rho = self.system.spectral_radius()
-        self.system.timers, self.system.evaluations = timers, evaluations
+        self.rho = self._spectral_radius()
         if hasattr(self.integrator, "prepare"):
             self.integrator.prepare(self.dt, self.rho, fixed=getattr(self.integrator, "fixed", False))
             return
@@ -393,6 +391,13 @@ class Simulation:
             self.dt_changes.append((self.t, self.dt, new))
             self.t0, self._n0, self.dt = self.t, self.step_count, new
             self.adapt_every = max(1, round(self._adapt_time / new))
+
+    def _spectral_radius(self):
+        """ρ at the current state, leaving the phase timers of the run as they were."""
+        timers, evaluations = dict(self.system.timers), self.system.evaluations
+        rho = self.system.spectral_radius()
+        self.system.timers, self.system.evaluations = timers, evaluations
+        return rho
 
     def estimate_stable_dt(self):
         self.rho = self.system.spectral_radius()
@@ -589,7 +594,9 @@ class Simulation:
             self.checkpoint(self.failure_path)
             where = str(self.failure_path)
         try:
-            dt_est = f"{self.estimate_stable_dt():.3g}"
+            limit = self.estimate_stable_dt()
+            dt_est = f"{limit:.3g}" if math.isfinite(limit) else \
+                "none from the network (implicit); the explicit fluid part is not estimated"
         except Exception:  # the last good state may itself be nearly singular
             dt_est = "unknown"
         raise InstabilityError(
