@@ -40,7 +40,7 @@ from petsc4py import PETSc
 from . import compat, meshes
 from .errors import ParameterError, check, is_real
 
-__all__ = ["Material", "neo_hookean", "linear_elastic", "MATERIALS", "get_material", "EnergyForce",
+__all__ = ["Material", "neo_hookean", "linear_elastic", "contracting_neo_hookean", "MATERIALS", "get_material", "EnergyForce",
            "HyperelasticForce", "SpringForce", "ELASTICITY_MODELS", "elastic_force", "network_links",
            "ActiveContraction", "CurveTension", "Links"]
 
@@ -110,6 +110,28 @@ def linear_elastic(mu_E, lambda_E):
 
 
 MATERIALS = {"neo-hookean": neo_hookean, "linear": linear_elastic}
+
+
+def _contracting_W(A, p):
+    """Neo-Hookean of the elastic part A g⁻¹ of A = (A g⁻¹)(g I): an isotropic active strain g (< 1:
+    the network wants to shrink), per reference volume g^n W(A/g)."""
+    n = A.ufl_shape[0]
+    return p.g**n * _neo_hookean_W(A / p.g, p)
+
+
+def _check_contracting(parameters, dim=2):
+    _check_moduli(parameters, dim)
+    g = parameters["g"]
+    check(is_real(g) and 0 < g <= 2, "g", "active strain must be in (0, 2]", g)
+
+
+def contracting_neo_hookean(mu_E, lambda_E, g=1.0):
+    """Neo-Hookean with an isotropic active strain ``g`` (its rest state scaled by g); ``g`` is a
+    parameter, so ``HyperelasticForce.set_parameter("g", value)`` drives a contraction without
+    recompiling.  g = 1 is the plain neo-Hookean material."""
+    parameters = {"mu_E": float(mu_E), "lambda_E": float(lambda_E), "g": float(g)}
+    _check_contracting(parameters)
+    return Material("contracting-neo-hookean", _contracting_W, parameters, validate=_check_contracting)
 
 
 def get_material(name, **parameters):

@@ -61,7 +61,7 @@ class NetworkXDMF:
         net = self.network
         self._file.write_function(net.q, t)
         if self.system is not None:
-            F = self.system.nodal_forces()
+            F = self.system.forces_on(self.network)
             np.divide(F, net.dA[:, None], out=self._density_owned)
             self._density.x.scatter_forward()
             self._file.write_function(self._density, t)

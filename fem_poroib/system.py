@@ -57,6 +57,7 @@ class FluidCoupling:
     grid: object
     stokes: object
     transfer: object
+    body_force: object = None  # a steady Eulerian force density (d, N, .., N) driving a background flow, or None
 
     @classmethod
     def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto"):
@@ -161,6 +162,10 @@ class ImmersedSystem:
                 self.force[self._index[id(term.acts_on)]] += result
         return self.force
 
+    def forces_on(self, structure):
+        """The total nodal force F̃ on one structure of the system (a view, valid until the next evaluation)."""
+        return self.body_forces()[self._index[id(structure)]]
+
     def velocities(self):
         """dX/dt of every body at the current state (a list of arrays; valid until the next call)."""
         t = self.timers
@@ -177,6 +182,8 @@ class ImmersedSystem:
             tr = self.fluid.transfer
             tr.set_points(self._positions(), strict=False)  # a lost point is reported by state_check
             f = tr.spread(self._spread_forces())  # nodal forces F̃: Σ f h^d = Σ F̃
+            if self.fluid.body_force is not None:
+                f += self.fluid.body_force
             t2 = time.perf_counter()
             self.u_grid = self.fluid.stokes.solve(f)
             t3 = time.perf_counter()
@@ -246,7 +253,10 @@ class ImmersedSystem:
         self.body_forces()
         tr = self.fluid.transfer
         tr.set_points(self._positions())
-        return self.fluid.stokes.solve(tr.spread(self._spread_forces()), pressure=True)
+        f = tr.spread(self._spread_forces())
+        if self.fluid.body_force is not None:
+            f += self.fluid.body_force
+        return self.fluid.stokes.solve(f, pressure=True)
 
     # --- state ----------------------------------------------------------------------------
     def state_arrays(self):
