@@ -7,7 +7,8 @@ APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-scipy python
                 python3-matplotlib python3-h5py python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
 # FFTW plans make the Stokes solve ~2.5x faster than scipy.fft at N = 64; Debian 13 does not
 # ship python3-pyfftw, and fem_poroib then uses scipy.fft.
-OPTIONAL_APT_PACKAGES := python3-pyfftw
+# python3-mpi4py-fft: the slab-distributed Stokes solver (fem_poroib.distributed); its tests skip without it.
+OPTIONAL_APT_PACKAGES := python3-pyfftw python3-mpi4py-fft
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export FEM_POROIB_CACHE ?= $(CURDIR)/.cache

@@ -149,7 +149,13 @@ class NetworkNewton:
             if self._stale:
                 self._refactor(shift)
             self._r.array[:] = r
-            self.ksp.solve(self._r, self._dq)
+            try:
+                self.ksp.solve(self._r, self._dq)
+            except PETSc.Error as exc:  # e.g. a zero pivot: the Jacobian of an inverted state
+                raise NewtonFailure(f"the linear solve of Newton's method failed (PETSc error {exc.ierr})") from None
+            if self.ksp.getConvergedReason() < 0:
+                raise NewtonFailure(f"the linear solve of Newton's method did not converge "
+                                    f"(KSP reason {self.ksp.getConvergedReason()})")
             q -= self._dq.array
             self.stats["iterations"] += 1
             previous = rnorm
