@@ -319,6 +319,9 @@ class Simulation:
         self.auto_dt = dt is None  # an explicit scheme's dt from the limit: adapted as the state changes
         self._n0 = 0  # the step at which the current dt began (t = t0 + (step_count - n0) dt)
         if dt is None:
+            check(not getattr(self.integrator, "implicit", False), "dt",
+                  f"auto is a safety factor of the explicit limit; the implicit {self.integrator.name} has none: "
+                  "give a number", "auto")
             self.dt_stable = self.estimate_stable_dt()
             check(0.0 < self.dt_stable < math.inf, "dt",
                   "could not estimate a stable time step (check the moduli, drag and viscosity, or give dt)",

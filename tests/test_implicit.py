@@ -153,3 +153,8 @@ def test_every_hard_case_runs_implicitly_or_stops_with_the_documented_error():
             assert "unstable at step" in str(exc) and "last good state" in str(exc), case["name"]
             continue
         assert np.all(np.isfinite(system.network.q_owned)) and system.state_check() is None, case["name"]
+
+
+def test_implicit_refuses_an_automatic_step():
+    with pytest.raises(ParameterError, match="dt: auto is a safety factor of the explicit limit; the implicit sdirk2"):
+        Simulation(build(fluid=False), integrator="sdirk2")
