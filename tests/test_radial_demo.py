@@ -211,3 +211,18 @@ def test_three_d_run_saves_the_same_keys(tmp_path, nproc):
     if nproc == 2:
         b = np.load(saves[2])
         assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()
+
+
+@pytest.mark.parametrize("integrator, dt, tolerance", [("explicit-euler", "1e-3", 0.0), ("sdirk2", "0.005", 1e-9)])
+def test_three_d_restart_continues(tmp_path, integrator, dt, tolerance):
+    """3-D checkpoint + restart: bit for bit with forward Euler; to Newton's tolerance with SDIRK2 (the
+    restarted run factorises its Jacobian at the restart state, the straight run kept an older one)."""
+    whole, part, ck = tmp_path / "w.npz", tmp_path / "p.npz", tmp_path / "ck.npz"
+    args = ["--dim", "3", "--N", "16", "--integrator", integrator, "--dt", dt]
+    assert run([*args, "--t-end", "0.03", "--save", str(whole)]).returncode == 0
+    assert run([*args, "--t-end", "0.02", "--checkpoint", str(ck), "--checkpoint-every", "0.01"]).returncode == 0
+    r = run([*args, "--t-end", "0.03", "--restart", str(ck), "--save", str(part)])
+    assert r.returncode == 0 and "restarted from" in r.stdout, r.stderr
+    a, b = np.load(whole), np.load(part)
+    assert int(a["steps"]) == int(b["steps"])
+    assert np.abs(a["q"] - b["q"]).max() <= tolerance * np.abs(a["q"]).max()  # measured 0 and 1.6e-11
