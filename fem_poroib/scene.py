@@ -236,7 +236,7 @@ class TimeSpec:
     dt: float = None
     integrator: str = "explicit-euler"  # a name in fem_poroib.integrators.INTEGRATORS
     initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
-    adapt_every: float = 0.0  # rkc2: simulated time between re-estimates of ρ and the stages (0: once)
+    adapt_every: float = 0.0  # simulated time between re-estimates of ρ: rkc2's stages, an auto dt (0: once)
 
     def __post_init__(self):
         from .integrators import INTEGRATORS
