@@ -35,7 +35,6 @@ from fem_poroib.cli import ArgumentParser, check_writable, integrator_label, par
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
-from fem_poroib.errors import ParameterError
 from fem_poroib.implicit import COUPLINGS
 from fem_poroib.integrators import INTEGRATORS, Simulation, get_integrator
 from fem_poroib.io import network_state, save_npz_atomic
@@ -87,12 +86,6 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     stepper = get_integrator(integrator)
     if getattr(stepper, "implicit", False):  # how the implicit ones treat the fluid
         stepper = stepper(system, coupling=coupling)
-    elif dt is None and hasattr(stepper, "prepare"):
-        raise ParameterError("dt", f"auto is a safety factor of the explicit limit; {integrator} takes its stages "
-                             "from dt: give a number")
-    if dt is None and not isinstance(stepper, type):
-        raise ParameterError("dt", f"auto is a safety factor of the explicit limit; the implicit {integrator} has "
-                             "none: give a number")
     sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
                      checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every,
                      adapt_every=adapt_every, initial_layer=initial_layer)
