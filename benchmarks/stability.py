@@ -225,6 +225,8 @@ def plot(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from fem_poroib.io import save_figure_atomic
+
     fig, ax = plt.subplots(figsize=(8, 5))
     names = [r["case"] for r in rows]
     y = np.arange(len(rows))
@@ -241,11 +243,7 @@ def plot(rows, path):
     ax.legend(fontsize=8)
     ax.set_title("predicted / measured (numbers: ratio)", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    plt.close(fig)
+    save_figure_atomic(fig, path)
 
 
 def main(argv=None):

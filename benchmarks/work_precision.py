@@ -110,6 +110,8 @@ def plot(report, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from fem_poroib.io import save_figure_atomic
+
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     markers = dict(zip(report["rows"], "osD^v<>"))
     for name, rows in report["rows"].items():
@@ -130,11 +132,7 @@ def plot(report, path):
     ax2.bar(np.arange(len(k)) + 0.2, [r["wall_s"] for r in k], 0.4, color="C1", label="wall s")
     ax[1].set_title("delta kernels at N = 64 (blue: L2, orange: wall s)", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    plt.close(fig)
+    save_figure_atomic(fig, path)
 
 
 def write_csv(report, path):

@@ -37,7 +37,7 @@ from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_
 from fem_poroib.errors import check
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_json_atomic
+from fem_poroib.io import save_figure_atomic, save_json_atomic
 from fem_poroib.output import GridVTK, NetworkXDMF
 from fem_poroib.structures import Network
 from fem_poroib.system import Body, FluidCoupling, ImmersedSystem
@@ -212,10 +212,7 @@ def plot(summary, path):
     ax[2].legend(fontsize=8)
     fig.suptitle(f"{summary['model']} ball in a shear flow", fontsize=10)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    plt.close(fig)
+    save_figure_atomic(fig, path)
 
 
 if __name__ == "__main__":

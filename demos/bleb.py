@@ -32,7 +32,7 @@ from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_
                             check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_json_atomic
+from fem_poroib.io import save_figure_atomic, save_json_atomic
 from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
@@ -160,8 +160,7 @@ def plot(recorder, grid, out, model):
     s = recorder.summary()["history"]
     ax[-1].plot(s["t"], s["pressure_drop_normalized"])
     ax[-1].set(xlabel="t (s)", ylabel="(p_front − p_rear) / max", title="front − rear (cf. Fig. 8)")
-    fig.savefig(out / f"bleb_{model}.png", dpi=100)
-    plt.close(fig)
+    save_figure_atomic(fig, out / f"bleb_{model}.png", dpi=100)
 
 
 # -

@@ -36,7 +36,7 @@ from mpi4py import MPI
 from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
 from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS
-from fem_poroib.io import save_bytes_atomic, save_json_atomic
+from fem_poroib.io import save_bytes_atomic, save_figure_atomic, save_json_atomic
 from fem_poroib.reference import RadialExact, RadialProblem
 
 HERE = Path(__file__).resolve().parent
@@ -133,8 +133,7 @@ def plot(results, out):
             ax.set(title=f"{model}: {norm} error / q_max", xlabel="t", yscale="log")
             ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "error_vs_time.png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, out / "error_vs_time.png", dpi=110)
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for model, res in results.items():
@@ -147,8 +146,7 @@ def plot(results, out):
             ax.set(xlabel="h", ylabel=f"{norm} error / q_max at t = {res['t_end']:g}")
             ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "error_vs_h.png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, out / "error_vs_h.png", dpi=110)
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for model, res in results.items():
@@ -159,8 +157,7 @@ def plot(results, out):
     ax.set(xlabel="wall time of the stepping loop (s)", ylabel="L2 error / q_max", title="speed against accuracy")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "error_vs_wall.png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, out / "error_vs_wall.png", dpi=110)
 
 
 # -

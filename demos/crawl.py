@@ -39,7 +39,7 @@ from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_
                             check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_json_atomic
+from fem_poroib.io import save_figure_atomic, save_json_atomic
 from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
@@ -185,8 +185,7 @@ def plot(built, recorder, summary, snapshots, out, model):
     ax[2].set(aspect="equal", xlabel="µm", ylabel="µm", title="network nodes and membrane")
     ax[2].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(out / f"crawl_{model}.png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, out / f"crawl_{model}.png", dpi=110)
 
 
 # -

@@ -27,7 +27,7 @@ from mpi4py import MPI
 
 from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
 from fem_poroib.errors import check
-from fem_poroib.io import save_json_atomic
+from fem_poroib.io import save_figure_atomic, save_json_atomic
 from fem_poroib.reference import RadialProblem
 
 HERE = Path(__file__).resolve().parent
@@ -108,8 +108,7 @@ def plot(results, snapshot, out):
     axes[0].legend()
     axes[1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "torque.png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, out / "torque.png", dpi=110)
     if snapshot is not None:
         u = snapshot["u"]
         N = u.shape[1]
@@ -126,8 +125,7 @@ def plot(results, snapshot, out):
         fig.colorbar(im, ax=ax, label="|u|")
         ax.set_title(f"linear model, N = {N}, t = {snapshot['t']:.3g}: velocity (cf. Fig. 12b)", fontsize=9)
         fig.tight_layout()
-        fig.savefig(out / "rotational_flow.png", dpi=110)
-        plt.close(fig)
+        save_figure_atomic(fig, out / "rotational_flow.png", dpi=110)
 
 
 # -

@@ -57,6 +57,17 @@ def save_json_atomic(path, data):
     return _atomic_write(path, lambda fh: fh.write((json.dumps(data, indent=2) + "\n").encode()))
 
 
+def save_figure_atomic(fig, path, dpi=110):
+    """Write a matplotlib figure to ``path`` (format from its suffix) atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    fmt = Path(path).suffix.lstrip(".") or "png"
+    try:
+        return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
+    finally:
+        plt.close(fig)
+
+
 def network_state(network, **extra):
     """Gathered reference coordinates, displacement and nodal areas (rank 0: a dict; elsewhere None)."""
     s = network.gather(network.s)
