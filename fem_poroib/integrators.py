@@ -428,13 +428,7 @@ class Simulation:
                 if self.adapt_every and (self.step_count - self._n0) % self.adapt_every == 0 \
                         and self.step_count > self._n0:
                     if self._prev_step != self.step_count:  # adapt from a checked state only
-                        problem = system.state_check()
-                        if problem is not None:
-                            self.wall += time.perf_counter() - t_start
-                            self._fail(problem)
-                        for saved, current in zip(prev, arrays):
-                            saved[:] = current
-                        self._prev_step = self.step_count
+                        self._check_and_keep(prev, arrays, t_start)
                     dt_before = self.dt
                     self._adapt()
                     if _until_dt_changes and self.dt != dt_before:
@@ -451,13 +445,7 @@ class Simulation:
             interrupted = self.step_count % _INTERRUPT_CHECK == 0 and self._interrupted(comm)
             if (self.step_count - self._prev_step >= every or i == n_steps - 1 or checkpoint_due
                     or interrupted):  # nothing unchecked is ever written or handed back
-                problem = system.state_check()
-                if problem is not None:
-                    self.wall += time.perf_counter() - t_start
-                    self._fail(problem)
-                for saved, current in zip(prev, arrays):
-                    saved[:] = current
-                self._prev_step = self.step_count
+                self._check_and_keep(prev, arrays, t_start)
             if checkpoint_due:
                 t_io = time.perf_counter()
                 self.checkpoint(self.checkpoint_path)
@@ -477,6 +465,16 @@ class Simulation:
                     self._progress_mark = (now, self.step_count)
         system.clock.t = self.t
         self.wall += time.perf_counter() - t_start
+
+    def _check_and_keep(self, prev, arrays, t_start):
+        """Check the state (collective); fail back to the kept one, or keep this one as the last good."""
+        problem = self.system.state_check()
+        if problem is not None:
+            self.wall += time.perf_counter() - t_start
+            self._fail(problem)
+        for saved, current in zip(prev, arrays):
+            saved[:] = current
+        self._prev_step = self.step_count
 
     def advance_to(self, t_target):
         """Step to the step nearest ``t_target`` (``t`` says where the run is)."""
