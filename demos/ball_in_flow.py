@@ -33,11 +33,11 @@ from mpi4py import MPI
 
 from fem_poroib import meshes
 from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, check_outputs,
-                            integrator_label, parse_dt, printer, quiet_logging, run_main)
+                            integrator_label, parse_dt, printer, quiet_logging, run_main, save_summary)
 from fem_poroib.errors import check
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_figure_atomic, save_json_atomic
+from fem_poroib.io import save_figure_atomic
 from fem_poroib.output import GridVTK, NetworkXDMF
 from fem_poroib.structures import Network
 from fem_poroib.system import Body, FluidCoupling, ImmersedSystem
@@ -182,10 +182,7 @@ def main(argv=None):
         f"(rest state {100 * G_END**3:.0f}%), angular velocity {last['angular_velocity_z']:.3g} "
         f"(γ̇/2 = {gamma / 2:.3g}), mean |network − fluid| speed {summary['mean_relative_speed']:.3g}")
     if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        save_json_atomic(out / f"ball_{args.model}.json", summary)
-        if args.json:
-            save_json_atomic(args.json, summary)
+        save_summary(args, out, f"ball_{args.model}", summary)
         plot(summary, out / f"ball_{args.model}.png")
         print(f"wrote {out}/ball_{args.model}.json and .png")
     return 0

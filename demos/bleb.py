@@ -29,10 +29,11 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
+                            check_outputs, integrator_label, printer, quiet_logging, run_main, save_summary,
+                            scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_figure_atomic, save_json_atomic
+from fem_poroib.io import save_figure_atomic
 from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
@@ -235,10 +236,7 @@ def main(argv=None):
         f"({summary['pressure_jump_drop_percent']:.1f}% drop), pressure-drop peak at t = {summary['peak_delay_s']:.3g} s, "
         f"bleb height {summary['bleb_height_um']:.3g} µm, membrane area change {summary['area_change_percent']:.3f}%")
     if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        save_json_atomic(out / f"bleb_{args.model}.json", summary)
-        if args.json:
-            save_json_atomic(args.json, summary)
+        save_summary(args, out, f"bleb_{args.model}", summary)
         plot(recorder, built.system.fluid.grid, out, args.model)
         print(f"wrote {out}/bleb_{args.model}.json and .png")
     return 0

@@ -36,10 +36,11 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, integrator_label, printer, quiet_logging, run_main, scene_changes)
+                            check_outputs, integrator_label, printer, quiet_logging, run_main, save_summary,
+                            scene_changes)
 from fem_poroib.errors import check
 from fem_poroib.integrators import Simulation
-from fem_poroib.io import save_figure_atomic, save_json_atomic
+from fem_poroib.io import save_figure_atomic
 from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
@@ -279,11 +280,8 @@ def main(argv=None):
         f"({summary['mean_abs_traction_nondimensional']:.4g} ε L² ω); ms per step: "
         + ", ".join(f"{k} {v:.3f}" for k, v in summary["ms_per_step"].items()))
     if comm.rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
         summary["traction_abs"] = np.abs(np.array(recorder.traction)).tolist()
-        save_json_atomic(out / f"crawl_{args.model}.json", summary)
-        if args.json:
-            save_json_atomic(args.json, summary)
+        save_summary(args, out, f"crawl_{args.model}", summary)
         plot(built, recorder, summary, snapshots, out, args.model)
         print(f"wrote {out}/crawl_{args.model}.json and .png")
     return 0

@@ -183,6 +183,15 @@ def add_output_arguments(parser, out, paraview):
     parser.add_argument("--output", default=None, help=f"write ParaView files ({paraview}) to this folder")
 
 
+def save_summary(args, out, stem, summary):
+    """A demo's JSON summary: ``<out>/<stem>.json`` and, if asked, ``--json`` (rank 0 calls it)."""
+    from .io import save_json_atomic
+
+    save_json_atomic(Path(out) / f"{stem}.json", summary)
+    if args.json:
+        save_json_atomic(args.json, summary)
+
+
 def check_outputs(args, comm):
     """Refuse an unwritable ``--out``, ``--json`` or ``--output`` before the run starts (collective)."""
     check_writable(args.out, "out", comm, folder=True)
