@@ -170,16 +170,21 @@ def test_poroelastic_scene_restart_under_mpi(tmp_path):
         assert np.abs(a[key]).max() > 1e-6 and np.allclose(a[key], b[key], rtol=0, atol=1e-12)
 
 
+def _run_straight_and_restarted(tmp_path, scene, common, t_end, t_half):
+    """`fem-poroib run` to t_end at once, and to t_half then restarted to t_end: the three checkpoints."""
+    scene = str(DEMOS / scene)
+    straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
+    assert cli("run", scene, "--t-end", t_end, "--checkpoint", str(straight), *common).returncode == 0
+    assert cli("run", scene, "--t-end", t_half, "--checkpoint", str(half), *common).returncode == 0
+    r = cli("run", scene, "--t-end", t_end, "--restart", str(half), "--checkpoint", str(rest), *common)
+    assert r.returncode == 0, r.stderr
+    return np.load(straight), np.load(rest), np.load(half)
+
+
 def test_crawl_scene_restart_is_bit_identical(tmp_path):
     """Adhesion points and the time-dependent waves survive a restart exactly (the clock included)."""
-    scene = str(DEMOS / "crawl_elastic.toml")
-    straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
-    common = ["--set", "time.dt=0.1", "--progress", "0"]
-    assert cli("run", scene, "--t-end", "4", "--checkpoint", str(straight), *common).returncode == 0
-    assert cli("run", scene, "--t-end", "2", "--checkpoint", str(half), *common).returncode == 0
-    r = cli("run", scene, "--t-end", "4", "--restart", str(half), "--checkpoint", str(rest), *common)
-    assert r.returncode == 0, r.stderr
-    a, b, h = np.load(straight), np.load(rest), np.load(half)
+    a, b, h = _run_straight_and_restarted(tmp_path, "crawl_elastic.toml", ["--set", "time.dt=0.1", "--progress", "0"],
+                                          "4", "2")
     assert int(a["steps"]) == int(b["steps"]) == 40
     assert "adhesion__X" in a.files and not np.array_equal(a["adhesion__X"], h["adhesion__X"])
     for key in ("adhesion__X", "cytoskeleton__q"):
@@ -188,14 +193,8 @@ def test_crawl_scene_restart_is_bit_identical(tmp_path):
 
 def test_poroelastic_crawl_restart_with_rkc2_is_bit_identical(tmp_path):
     """rkc2 through the initial layer and its re-estimated stages: a restart continues exactly."""
-    scene = str(DEMOS / "crawl_poroelastic.toml")
-    straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
-    common = ["--set", "time.adapt_every=0.02", "--progress", "0"]
-    assert cli("run", scene, "--t-end", "0.1", "--checkpoint", str(straight), *common).returncode == 0
-    assert cli("run", scene, "--t-end", "0.04", "--checkpoint", str(half), *common).returncode == 0
-    r = cli("run", scene, "--t-end", "0.1", "--restart", str(half), "--checkpoint", str(rest), *common)
-    assert r.returncode == 0, r.stderr
-    a, b = np.load(straight), np.load(rest)
+    a, b, _ = _run_straight_and_restarted(tmp_path, "crawl_poroelastic.toml",
+                                          ["--set", "time.adapt_every=0.02", "--progress", "0"], "0.1", "0.04")
     assert int(a["steps"]) == int(b["steps"]) == 50 and int(a["integrator__stages"]) >= 10
     for key in ("adhesion__X", "cytoskeleton__q", "membrane__X"):
         assert np.array_equal(a[key], b[key]), key
