@@ -32,7 +32,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, check_outputs,
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_integrator_argument, add_output_arguments, check_outputs,
                             integrator_label, parse_dt, printer, quiet_logging, run_main, save_summary)
 from fem_poroib.errors import check
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
@@ -59,19 +59,19 @@ def active_strain(t):
     return 1.0 - (1.0 - G_END) * min(max(t / T_CONTRACT, 0.0), 1.0)
 
 
-def shear_force(grid, U0, mu):
-    """f = 4π²μU₀ sin(2πy) x̂ on the grid: the steady Stokes flow U₀ sin(2πy) x̂."""
-    f = np.zeros(grid.vector_shape)
-    y = grid.coordinates(mesh=True)[1]
+def shear_force(fluid, U0, mu):
+    """f = 4π²μU₀ sin(2πy) x̂ on this rank's part of the grid: the steady Stokes flow U₀ sin(2πy) x̂."""
+    x, y, z = fluid.local_coordinates()
+    f = np.zeros((3,) + np.broadcast_shapes(x.shape, y.shape, z.shape))
     f[0] = 4 * math.pi**2 * mu * U0 * np.sin(2 * math.pi * y)
     return f
 
 
-def build(model, N, U0, comm):
+def build(model, N, U0, comm, grid="replicated"):
     net = Network(meshes.ball(comm, R=R, center=tuple(CENTER), h=1.0 / N))
     force = HyperelasticForce(net, contracting_neo_hookean(MU_E, LAMBDA_E, g=1.0))
-    fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm)
-    fluid.body_force = shear_force(fluid.grid, U0, MU)
+    fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm, layout=grid)
+    fluid.body_force = shear_force(fluid, U0, MU)
     body = Body(net, XI if model == "poroelastic" else None, "network")
     return ImmersedSystem([body], [force], fluid=fluid, comm=comm), net, force
 
@@ -120,6 +120,7 @@ def main(argv=None):
     parser.add_argument("--sample", type=float, default=0.02, help="time between measurements (and g updates)")
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_integrator_argument(parser)
+    add_grid_argument(parser)
     add_output_arguments(parser, "out/ball", "network, fluid")
     args = parser.parse_args(argv)
     check(isinstance(args.N, int) and 16 <= args.N <= 96 and args.N % 2 == 0, "N", "must be even and in [16, 96]",
@@ -133,7 +134,7 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     say = printer(comm)
     out = check_outputs(args, comm)
-    system, net, force = build(args.model, args.N, args.U0, comm)
+    system, net, force = build(args.model, args.N, args.U0, comm, args.grid)
     options = dict(integrator=args.integrator or "explicit-euler", progress_every=args.progress, check_every=10,
                    failure_path=str(out / f"ball_{args.model}.last_good.npz"))
     sim = Simulation(system, dt=dt, **options)
@@ -145,7 +146,7 @@ def main(argv=None):
     writers = None
     if args.output:
         writers = (NetworkXDMF(net, args.output, "network", system=system),
-                   GridVTK(system.fluid.grid, args.output, "fluid", comm))
+                   GridVTK(system.fluid.grid, args.output, "fluid", comm, system.fluid.local_slice))
     V0 = volume(net)
     rows = []
 

@@ -53,6 +53,8 @@ class Recorder:
         self.built = built
         system = built.system
         grid = system.fluid.grid
+        check(system.fluid.layout == "replicated", "fluid.layout",
+              "the bleb demo measures the pressure over the whole grid: use the replicated grid", system.fluid.layout)
         self.membrane = built.structures["membrane"]
         self.center = self.membrane.center_ref.copy()
         x = grid.coordinates(mesh=True)
@@ -115,7 +117,7 @@ class Outputs:
         from fem_poroib.structures import Network
 
         system = built.system
-        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm)
+        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm, system.fluid.local_slice)
         self.curves = [CurveVTK(s, folder, name, comm) for name, s in built.structures.items()
                        if not isinstance(s, Network)]
         self.networks = [NetworkXDMF(s, folder, name) for name, s in built.structures.items()

@@ -140,7 +140,7 @@ class Outputs:
         from fem_poroib.output import CurveVTK, GridVTK, NetworkXDMF
 
         system = built.system
-        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm) if system.fluid is not None else None
+        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm, system.fluid.local_slice) if system.fluid is not None else None
         self.curves = [CurveVTK(built.structures[c.name], folder, c.name, comm) for c in built.scene.curves]
         self.network = NetworkXDMF(built.structures["cytoskeleton"], folder, "cytoskeleton")
         self.system = system

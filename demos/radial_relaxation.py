@@ -31,7 +31,8 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import ArgumentParser, check_writable, integrator_label, parse_dt, printer, quiet_logging, run_main
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_writable, integrator_label, parse_dt, printer,
+                            quiet_logging, run_main)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
@@ -64,7 +65,8 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0):
+          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0,
+          grid="replicated"):
     problem = problem or RadialProblem()
     dim = problem.dim
     top = MAX_N if dim == 2 else MAX_N_3D
@@ -80,7 +82,7 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     network = Network(msh)
     network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
     force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft)
+    fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft, layout=grid)
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
     meta = {"center": center, "N": N, "model": model, "kernel": kernel}
     stepper = get_integrator(integrator)
@@ -122,7 +124,8 @@ def errors(sim, problem, reference, t):
 def open_outputs(sim, folder):
     system = sim.system
     net = system.network
-    writers = (NetworkXDMF(net, folder, "network", system=system), GridVTK(system.fluid.grid, folder, "fluid", net.comm))
+    writers = (NetworkXDMF(net, folder, "network", system=system), GridVTK(system.fluid.grid, folder, "fluid", net.comm,
+                                                                              system.fluid.local_slice))
     write_outputs(sim, writers)
     return writers
 
@@ -170,6 +173,7 @@ def main(argv=None):
     parser.add_argument("--mesh", default=None,
                         help="network mesh of the same disk (any file meshio reads, or a .geo); default: gmsh, edge 1/N")
     parser.add_argument("--fft", choices=BACKENDS, default="auto", help="FFT library (auto: FFTW if pyfftw is installed)")
+    add_grid_argument(parser)
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
     parser.add_argument("--checkpoint", default=None,
                         help="checkpoint file (.npz; default: <save>.checkpoint.npz, or radial_relaxation.checkpoint.npz)")
@@ -213,7 +217,7 @@ def main(argv=None):
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
                          mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
                          checkpoint_path=checkpoint, progress_every=args.progress, integrator=args.integrator,
-                         coupling=args.coupling, adapt_every=args.adapt_every)
+                         coupling=args.coupling, adapt_every=args.adapt_every, grid=args.grid)
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
@@ -226,7 +230,7 @@ def main(argv=None):
     times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
     steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
-        f"FFT {sim.system.fluid.stokes.backend}, {comm.size} rank(s)")
+        f"FFT {sim.system.fluid.stokes.backend}, {args.grid} grid, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
     say(f"{integrator_label(sim)}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")

@@ -219,6 +219,15 @@ def add_integrator_argument(parser):
                         help="time integrator (default: the scene's time.integrator)")
 
 
+def add_grid_argument(parser):
+    from .system import GRID_LAYOUTS
+
+    parser.add_argument("--grid", choices=GRID_LAYOUTS, default="replicated",
+                        help="where the fluid grid lives under MPI: every rank holds all of it (replicated, the "
+                             "faster on one machine) or one x-slab (distributed: mpi4py-fft, for grids too large "
+                             "for one rank)")
+
+
 def scene_changes(args):
     """The scene overrides of ``--set`` and of ``--integrator`` (if the parser has it and it was given)."""
     changes = list(args.set)

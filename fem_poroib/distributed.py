@@ -1,24 +1,42 @@
-"""A distributed-memory Stokes solver: each rank holds one slab of the periodic grid (mpi4py-fft).
+"""Distributed-memory grids: each rank holds one x-slab of the periodic grid (mpi4py-fft).
 
-The replicated solver (:class:`fem_poroib.fluid.StokesFFT`) gives every rank the whole grid;
-here the grid is cut into slabs along x (``PFFT`` with a one-dimensional processor grid), each
-rank transforms its slab and the transposes are mpi4py-fft's.  The spectral operator is the
-replicated solver's, applied to the local block of wavenumbers:
+:class:`DistributedStokes` is the Stokes solver.  The replicated solver
+(:class:`fem_poroib.fluid.StokesFFT`) gives every rank the whole grid; here the grid is cut
+into slabs along x (``PFFT`` with a one-dimensional processor grid), each rank transforms its
+slab and the transposes are mpi4py-fft's.  The spectral operator is the replicated solver's,
+applied to the local block of wavenumbers:
 
-    û = (I − k kᵀ/|k|²) f̂ / (μ |k|²),   û(0) = 0, Nyquist modes dropped,
+    û = (I − k kᵀ/|k|²) f̂ / (μ |k|²),   p̂ = −i k·f̂/|k|²,   û(0) = 0, Nyquist modes dropped,
 
 so both solvers give the same velocity to rounding (tested under ``mpirun -n 2``).
 
-This is the solver only: the immersed system still spreads onto and interpolates from a
-replicated grid (spreading into slabs with ghost layers and migrating the Lagrangian points
-near each slab are not written yet).  ``python3 -m mpi4py_fft`` is Debian's python3-mpi4py-fft.
+:class:`SlabTransfer` is spreading (eq. 10) and interpolation (eq. 11) onto these slabs.  A
+Lagrangian point's stencil covers the x-planes base .. base + w − 1 (w the kernel's width; base
+as in :mod:`fem_poroib.transfer`); the rank whose slab holds ``base`` is the point's *home*.
+At each :meth:`SlabTransfer.set_points` every rank sends the points it owns (the network's
+dolfinx partition, which knows nothing of slabs) to their homes (one ``Alltoallv`` of the
+positions); a home spreads into its slab padded with w − 1 ghost planes above it and sends the
+ghost planes to the next rank, which adds them to its first planes (periodic: the last rank's
+go to rank 0).  Interpolation is the reverse: a rank receives the next rank's first w − 1
+planes of u into its ghost planes, interpolates at the points it is home to and returns each
+value to the point's owner.  So only ghost layers and the points a rank does not own near its
+slab travel; no rank ever holds more of the grid than its slab and w − 1 planes.  The compiled
+loops are :mod:`fem_poroib.transfer`'s (they read the padded slab's shape).
+
+``python3 -m mpi4py_fft`` is Debian's python3-mpi4py-fft.
 """
 
+import time
+
 import numpy as np
+from mpi4py import MPI
 
 from .errors import ParameterError, check
+from .fluid import PeriodicGrid, empty_grid
+from .kernels import get_kernel
+from .transfer import _interp2, _interp3, _spread2, _spread3, _stencil
 
-__all__ = ["DistributedStokes", "available"]
+__all__ = ["DistributedStokes", "SlabTransfer", "available"]
 
 
 def available():
@@ -55,7 +73,7 @@ class DistributedStokes:
         full, half = grid.wavenumbers()
         axes = [full] * (d - 1) + [half]
         index = [np.arange(len(a))[s] for a, s in zip(axes, spectral)]
-        K = np.meshgrid(*[a[s] for a, s in zip(axes, spectral)], indexing="ij")
+        K = np.meshgrid(*[a[s] for a, s in zip(axes, spectral)], indexing="ij", sparse=True)  # broadcast, not stored
         k2 = sum(k * k for k in K)
         keep = np.ones(k2.shape, dtype=bool)
         for a in range(d):  # the Nyquist planes, as the replicated solver drops them
@@ -72,8 +90,10 @@ class DistributedStokes:
         inv_k2[keep] = 1.0 / k2[keep]
         self._K, self._inv_k2, self._keep = K, inv_k2, keep
 
-    def solve(self, f):
-        """This rank's slab of u for its slab of f (collective)."""
+    backend = "mpi4py-fft"
+
+    def solve(self, f, pressure=False):
+        """This rank's slab of u for its slab of f, with ``pressure=True`` (u, p) (collective)."""
         d = self.grid.dim
         f = np.asarray(f, dtype=np.float64)
         if f.shape != (d,) + self.local_shape:
@@ -88,7 +108,10 @@ class DistributedStokes:
             uh[~self._keep] = 0.0
             self.fft.backward(uh, self._f)
             u[c] = self._f
-        return u
+        if not pressure:
+            return u
+        self.fft.backward(-1j * div, self._f)
+        return u, self._f.copy()
 
     def scatter(self, f_global):
         """This rank's slab of a global (d, N, .., N) array."""
@@ -102,4 +125,183 @@ class DistributedStokes:
         out = np.empty((self.grid.dim,) + self.grid.shape)
         for bounds, piece in pieces:
             out[(slice(None),) + tuple(slice(a, b) for a, b in bounds)] = piece
+        return out
+
+
+class SlabTransfer:
+    """Spreading and interpolation between Lagrangian points and the slabs of a :class:`DistributedStokes`.
+
+    The interface of :class:`fem_poroib.transfer.Transfer`, with slab-shaped grid fields: each rank
+    calls :meth:`set_points` with the points it owns (any number, anywhere), :meth:`spread` returns
+    its slab (d, n_x, N, ..) of the force density and :meth:`interpolate` takes its slab of u.  All
+    three are collective.  The slab :meth:`spread` returns is a view of the padded work array,
+    valid until the next :meth:`spread` or :meth:`interpolate` (the array is shared, so that a rank
+    holds one padded slab, not two).  ``timers["exchange"]`` accumulates the time spent moving
+    points, values and ghost planes between ranks.
+    """
+
+    def __init__(self, grid, stokes, kernel="peskin4"):
+        if not isinstance(grid, PeriodicGrid):
+            raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
+        self.grid = grid
+        self.kernel = get_kernel(kernel)
+        self.comm = comm = stokes.comm
+        d, N, w = grid.dim, grid.N, self.kernel.width
+        if self.kernel.width != (3 if self.kernel.kid == 1 else 4):
+            raise ParameterError("kernel", "width must be 3 for peskin3 (kid 1) and 4 otherwise", self.kernel.width)
+        sl = stokes.local_slice
+        if any(s.start != 0 or s.stop != N for s in sl[1:]):
+            raise ParameterError("fluid.grid", "the slab transfer needs x-slabs (every other axis whole)", sl)
+        self.lo, self.n = int(sl[0].start), int(sl[0].stop - sl[0].start)
+        self.ghost = g = w - 1
+        slabs = comm.allgather((self.lo, self.n))
+        if min(n for _, n in slabs) < g:
+            raise ParameterError("N", f"every rank's slab must be at least {g} x-planes thick (the kernel's ghost "
+                                 f"layer): N = {N} on {comm.size} ranks leaves {min(n for _, n in slabs)}; use "
+                                 "fewer ranks or the replicated grid", N)
+        owner = np.empty(N, dtype=np.int64)
+        for r, (lo, n) in enumerate(slabs):
+            owner[lo:lo + n] = r
+        self._owner = owner
+        self._next = int(owner[(self.lo + self.n) % N])  # holds my ghost planes
+        self._prev = int(owner[(self.lo - 1) % N])       # its ghost planes are my first planes
+        self.local_shape = (d, self.n) + grid.shape[1:]
+        self._pad = empty_grid((d, self.n + g) + grid.shape[1:])
+        self._halo = np.empty((d, g) + grid.shape[1:])
+        self._halo_in = np.empty_like(self._halo)
+        self._spread_k = _spread2 if d == 2 else _spread3
+        self._interp_k = _interp2 if d == 2 else _interp3
+        self._scale = 1.0 / grid.h ** d
+        self._inv_h = 1.0 / grid.h
+        self._lim = 1e12 * grid.L
+        self._size = comm.size
+        self._M = 0
+        self._ready = False
+        self.lost = False
+        self.timers = {"exchange": 0.0}
+
+    @property
+    def num_points(self):
+        """Number of Lagrangian points this rank passed to the last :meth:`set_points`."""
+        return self._M
+
+    @staticmethod
+    def _stencils(X, inv_h, N, kid, lim, w):
+        M, d = X.shape
+        base = np.empty((M, d), dtype=np.int32)
+        wts = np.empty((M, d, w))
+        tmp = np.empty((2, M * d))
+        ok = _stencil(X, inv_h, N, kid, lim, tmp[0], tmp[1], base, wts)
+        return ok, base, wts
+
+    def _alltoallv(self, send, send_counts, recv_counts, d):
+        """Rows of ``send`` (grouped by destination, counts per rank) to every rank; the rows received."""
+        recv = np.empty((int(recv_counts.sum()), d))
+        if self._size == 1:
+            recv[:] = send
+            return recv
+        sc, rc = send_counts * d, recv_counts * d
+        sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
+        rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
+        self.comm.Alltoallv([np.ascontiguousarray(send), (sc, sd), MPI.DOUBLE], [recv, (rc, rd), MPI.DOUBLE])
+        return recv
+
+    def set_points(self, X, strict=True):
+        """Send this rank's points X (M, d) to their homes and compute their stencils there (collective).
+
+        A NaN/Inf or absurdly far point is a ParameterError on every rank; with ``strict=False`` the
+        rank that has it sends no points (its interpolated values are zero) and sets ``lost``.
+        """
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        d, N, w, kid = self.grid.dim, self.grid.N, self.kernel.width, self.kernel.kid
+        if X.ndim != 2 or X.shape[1] != d:
+            raise ParameterError("X", f"must be an array of shape (M, {d})", X.shape)
+        t0 = time.perf_counter()
+        ok, base, _ = self._stencils(X, self._inv_h, N, kid, self._lim, w)
+        bad = not ok
+        if self._size > 1:
+            bad = self.comm.allreduce(bad, op=MPI.LOR)
+        if bad and strict:
+            self._ready = False
+            self._M = 0
+            check(False, "X", "positions must be finite and within 1e12 box lengths of the origin",
+                  float(np.abs(X).max()) if not ok else "(on another rank)")
+        self._M = M = X.shape[0]
+        if not ok:
+            self.lost = True
+            home = np.zeros(0, dtype=np.int64)
+            self._order = np.zeros(0, dtype=np.int64)
+        else:
+            home = self._owner[base[:, 0]]
+            self._order = np.argsort(home, kind="stable")
+        self._send_counts = np.bincount(home, minlength=self._size).astype(np.int64)
+        self._recv_counts = np.empty_like(self._send_counts)
+        if self._size > 1:
+            self.comm.Alltoall(self._send_counts, self._recv_counts)
+        else:
+            self._recv_counts[:] = self._send_counts
+        Xh = self._alltoallv(X[self._order], self._send_counts, self._recv_counts, d)
+        t1 = time.perf_counter()
+        _, self._base, self._wts = self._stencils(Xh, self._inv_h, N, kid, self._lim, w)
+        self._base[:, 0] -= self.lo  # local x-plane, in [0, n): the stencil ends in the ghost planes
+        self.timers["exchange"] += t1 - t0
+        self._ready = True
+
+    def _check_ready(self):
+        if not self._ready:
+            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
+
+    def spread(self, F):
+        """This rank's slab (d, n_x, N, ..) of the force density from the nodal forces F (M, d) of its points."""
+        self._check_ready()
+        F = np.ascontiguousarray(F, dtype=np.float64)
+        d, g, n = self.grid.dim, self.ghost, self.n
+        if F.shape != (self._M, d):
+            raise ParameterError("F", f"must have shape ({self._M}, {d})", F.shape)
+        t0 = time.perf_counter()
+        Fh = self._alltoallv(F[self._order], self._send_counts, self._recv_counts, d)
+        t1 = time.perf_counter()
+        pad = self._pad
+        self._spread_k(Fh, self._base, self._wts, self._scale, pad)
+        t2 = time.perf_counter()
+        if self._size == 1:
+            pad[:, :g] += pad[:, n:n + g]
+        else:
+            self._halo[:] = pad[:, n:n + g]
+            self.comm.Sendrecv(self._halo, dest=self._next, sendtag=11, recvbuf=self._halo_in,
+                               source=self._prev, recvtag=11)
+            pad[:, :g] += self._halo_in
+        self.timers["exchange"] += (t1 - t0) + (time.perf_counter() - t2)
+        return pad[:, :n]
+
+    def interpolate(self, u, out=None):
+        """Values U (M, d) at this rank's points of the field whose slab ``u`` (d, n_x, N, ..) this rank holds."""
+        self._check_ready()
+        d, g, n = self.grid.dim, self.ghost, self.n
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != self.local_shape:
+            raise ParameterError("u", f"must be this rank's slab, shape {self.local_shape}", u.shape)
+        t0 = time.perf_counter()
+        pad = self._pad
+        pad[:, :n] = u
+        if self._size == 1:
+            pad[:, n:n + g] = u[:, :g]
+        else:
+            self._halo[:] = u[:, :g]
+            self.comm.Sendrecv(self._halo, dest=self._prev, sendtag=12, recvbuf=self._halo_in,
+                               source=self._next, recvtag=12)
+            pad[:, n:n + g] = self._halo_in
+        t1 = time.perf_counter()
+        Uh = np.empty((self._base.shape[0], d))
+        self._interp_k(pad, self._base, self._wts, Uh)
+        t2 = time.perf_counter()
+        back = self._alltoallv(Uh, self._recv_counts, self._send_counts, d)
+        if out is None:
+            out = np.zeros((self._M, d))
+        elif not isinstance(out, np.ndarray) or out.shape != (self._M, d) or out.dtype != np.float64:
+            raise ParameterError("out", f"must be a float64 array of shape ({self._M}, {d})", getattr(out, "shape", out))
+        else:
+            out[:] = 0.0
+        out[self._order] = back
+        self.timers["exchange"] += (t1 - t0) + (time.perf_counter() - t2)
         return out

@@ -8,7 +8,11 @@ coefficient of variation and the smallest angle.
 The geometries live as gmsh ``.geo`` sources in the repository's ``meshes/`` folder, with
 their parameters declared by ``DefineConstant`` (so the same file works from the gmsh GUI,
 ``gmsh -setnumber h 0.01 meshes/disk.geo -2``, and from here).  gmsh runs on rank 0 and the
-mesh is distributed by dolfinx; every rank makes the collective calls.
+mesh is distributed by dolfinx; every rank makes the collective calls.  The partition is
+PT-Scotch's, which with more than one thread differs from launch to launch (so a restarted
+parallel run would not continue bit for bit: its sums would be taken in another order);
+importing this module asks Scotch for one thread (``SCOTCH_PTHREAD_NUMBER=1``, unless the
+environment already sets it), which makes the partition a function of the mesh and the rank count.
 
 Every mesh is checked before use: no degenerate triangle and one orientation for all
 (a triangle whose orientation differs from the rest is inverted: the mesh folds over).
@@ -17,6 +21,7 @@ Every mesh is checked before use: no degenerate triangle and one orientation for
 import contextlib
 import io
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +33,8 @@ from .errors import ParameterError, check, is_integer, is_real
 __all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
+
+os.environ.setdefault("SCOTCH_PTHREAD_NUMBER", "1")  # a reproducible partition (module docstring)
 
 
 def geo_path(name):

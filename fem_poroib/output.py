@@ -106,35 +106,96 @@ class _Collection:
 
 
 class GridVTK(_Collection):
-    """Eulerian velocity (and pressure) snapshots as ``<folder>/<name>_NNNN.vti`` and ``<name>.pvd``."""
+    """Eulerian velocity (and pressure) snapshots as ``<folder>/<name>_NNNN.vti`` and ``<name>.pvd``.
 
-    def __init__(self, grid, folder, name="fluid", comm=None):
+    With a distributed grid (``local_slice``: this rank's x-slab, from
+    ``FluidCoupling.local_slice``, on more than one rank) every rank writes its own piece
+    ``<name>_NNNN_pRRRR.vti`` (its slab and the next rank's first plane, so that ParaView draws the
+    cells between slabs) and rank 0 writes the ``<name>_NNNN.pvti`` that lists them; the ``.pvd``
+    then points at the ``.pvti`` files.  No rank ever holds more than its slab.
+    """
+
+    def __init__(self, grid, folder, name="fluid", comm=None, local_slice=None):
         super().__init__(folder, name, "vti", comm)
         self.grid = grid
+        self.comm = comm
+        self.lo, self.hi = 0, grid.N
+        if local_slice is not None:
+            self.lo, self.hi = int(local_slice[0].start), int(local_slice[0].stop)
+        self.pieces = (self.lo, self.hi) != (0, grid.N)
+        if self.pieces:
+            self.ext = "pvti"
 
-    def write(self, t, u, p=None):
-        if self.rank != 0:
-            return None
+    def _image(self, fields, x_range):
+        """The XML of one ImageData file holding ``fields`` (name → array [c, i, j(, k)] or [i, j(, k)]) on x_range."""
         g = self.grid
         d, N = g.dim, g.N
-        # VTK ImageData is x-fastest: our arrays are [c, i(x), j(y), (k(z))], so transpose the axes
-        order = tuple(range(d - 1, -1, -1))
-        vel = np.stack([u[c].transpose(order) for c in range(d)] + ([np.zeros_like(u[0]).T] if d == 2 else []),
-                       axis=-1)
-        extent = " ".join(f"0 {N - 1}" for _ in range(d)) + (" 0 0" if d == 2 else "")
-        spacing = " ".join([repr(g.h)] * d) + (" 1" if d == 2 else "")
-        arrays = [f'<DataArray type="Float64" Name="velocity" NumberOfComponents="3" format="binary">'
-                  f"{_b64(vel)}</DataArray>"]
-        if p is not None:
-            arrays.append(f'<DataArray type="Float64" Name="pressure" format="binary">{_b64(p.transpose(order))}'
-                          "</DataArray>")
-        xml = (
-            '<?xml version="1.0"?>\n<VTKFile type="ImageData" version="0.1" byte_order="LittleEndian" '
-            'header_type="UInt32">\n'
-            f'<ImageData WholeExtent="{extent}" Origin="0 0 0" Spacing="{spacing}">\n'
-            f'<Piece Extent="{extent}">\n<PointData Vectors="velocity">\n' + "\n".join(arrays) +
-            "\n</PointData>\n</Piece>\n</ImageData>\n</VTKFile>\n"
-        )
+        order = tuple(range(d - 1, -1, -1))  # VTK ImageData is x-fastest: our arrays are [c, i(x), j(y), (k(z))]
+        arrays = []
+        for name, a in fields.items():
+            if a.ndim == d + 1:
+                vel = np.stack([a[c].transpose(order) for c in range(d)]
+                               + ([np.zeros_like(a[0]).T] if d == 2 else []), axis=-1)
+                arrays.append(f'<DataArray type="Float64" Name="{name}" NumberOfComponents="3" format="binary">'
+                              f"{_b64(vel)}</DataArray>")
+            else:
+                arrays.append(f'<DataArray type="Float64" Name="{name}" format="binary">{_b64(a.transpose(order))}'
+                              "</DataArray>")
+        whole = self._extent((0, N - 1))
+        piece = self._extent(x_range)
+        return ('<?xml version="1.0"?>\n<VTKFile type="ImageData" version="0.1" byte_order="LittleEndian" '
+                'header_type="UInt32">\n'
+                f'<ImageData WholeExtent="{whole}" Origin="0 0 0" Spacing="{self._spacing()}">\n'
+                f'<Piece Extent="{piece}">\n<PointData Vectors="velocity">\n' + "\n".join(arrays) +
+                "\n</PointData>\n</Piece>\n</ImageData>\n</VTKFile>\n")
+
+    def _extent(self, x_range):
+        g = self.grid
+        return f"{x_range[0]} {x_range[1]} " + " ".join(f"0 {g.N - 1}" for _ in range(g.dim - 1)) + \
+            (" 0 0" if g.dim == 2 else "")
+
+    def _spacing(self):
+        g = self.grid
+        return " ".join([repr(g.h)] * g.dim) + (" 1" if g.dim == 2 else "")
+
+    def write(self, t, u, p=None):
+        """Write one snapshot (collective with a distributed grid: u, p are then this rank's slabs)."""
+        fields = {"velocity": u} if p is None else {"velocity": u, "pressure": p}
+        if not self.pieces:
+            if self.rank != 0:
+                return None
+            return self._add(t, self._image(fields, (0, self.grid.N - 1)))
+        return self._write_pieces(t, fields)
+
+    def _write_pieces(self, t, fields):
+        comm, N = self.comm, self.grid.N
+        slabs = comm.allgather((self.lo, self.hi))
+        upper = [lo for lo, _ in slabs].index(self.hi % N)  # the rank whose first plane follows mine
+        lower = [hi % N for _, hi in slabs].index(self.lo)
+        extended = {}
+        for name, a in fields.items():  # my slab and the next slab's first plane (not across the seam)
+            first = np.ascontiguousarray(a[:, :1] if a.ndim == self.grid.dim + 1 else a[:1])
+            after = np.empty_like(first)
+            comm.Sendrecv(first, dest=lower, sendtag=21, recvbuf=after, source=upper, recvtag=21)
+            axis = 1 if a.ndim == self.grid.dim + 1 else 0
+            extended[name] = np.concatenate([a, after], axis=axis) if self.hi < N else a
+        stop = self.hi if self.hi < N else N - 1
+        index = len(self.entries)
+        piece = f"{self.name}_{index:04d}_p{comm.rank:04d}.vti"
+        save_bytes_atomic(self.folder / piece, self._image(extended, (self.lo, stop)).encode())
+        extents = comm.gather((self.lo, stop, piece), root=0)
+        if self.rank != 0:
+            self.entries.append((float(t), None))
+            return None
+        point = "".join(f'<PDataArray type="Float64" Name="{name}"'
+                        + (' NumberOfComponents="3"' if a.ndim == self.grid.dim + 1 else "") + "/>\n"
+                        for name, a in fields.items())
+        listing = "".join(f'<Piece Extent="{self._extent((a, b))}" Source={quoteattr(f)}/>\n' for a, b, f in extents)
+        xml = ('<?xml version="1.0"?>\n<VTKFile type="PImageData" version="0.1" byte_order="LittleEndian" '
+               'header_type="UInt32">\n'
+               f'<PImageData WholeExtent="{self._extent((0, N - 1))}" GhostLevel="0" Origin="0 0 0" '
+               f'Spacing="{self._spacing()}">\n<PPointData Vectors="velocity">\n{point}</PPointData>\n'
+               f"{listing}</PImageData>\n</VTKFile>\n")
         return self._add(t, xml)
 
 
@@ -174,14 +235,33 @@ class CurveVTK(_Collection):
 
 
 def read_vti(path):
-    """Read back a ``.vti`` written by :class:`GridVTK`: dict name → array in our [c, i, j(, k)] layout."""
+    """Read back a ``.vti`` or ``.pvti`` written by :class:`GridVTK`: dict name → array in our [c, i, j(, k)] layout."""
     import xml.etree.ElementTree as ET
 
+    path = Path(path)
     root = ET.parse(path).getroot()
+    if root.get("type") == "PImageData":  # the pieces of a distributed grid (overlapping by one plane)
+        image = root.find("PImageData")
+        n_whole = int(image.get("WholeExtent").split()[1]) + 1
+        vector = {da.get("Name"): int(da.get("NumberOfComponents", "1")) > 1 for da in image.iter("PDataArray")}
+        out = {}
+        for piece in image.iter("Piece"):
+            x0 = int(piece.get("Extent").split()[0])
+            for name, a in read_vti(path.parent / piece.get("Source")).items():
+                axis = 1 if vector[name] else 0
+                if name not in out:
+                    shape = list(a.shape)
+                    shape[axis] = n_whole
+                    out[name] = np.empty(shape)
+                index = [slice(None)] * a.ndim
+                index[axis] = slice(x0, x0 + a.shape[axis])
+                out[name][tuple(index)] = a
+        return out
     image = root.find("ImageData")
-    ext = [int(v) for v in image.get("WholeExtent").split()]
+    ext = [int(v) for v in image.find("Piece").get("Extent").split()]
+    whole = [int(v) for v in image.get("WholeExtent").split()]
     shape_xyz = [ext[2 * a + 1] - ext[2 * a] + 1 for a in range(3)]
-    dim = 2 if shape_xyz[2] == 1 else 3
+    dim = 2 if whole[5] == whole[4] else 3
     out = {}
     for da in image.iter("DataArray"):
         raw = base64.b64decode(da.text.strip())

@@ -74,6 +74,7 @@ class FluidSpec:
     L: float
     mu: float
     kernel: str = "peskin4"
+    layout: str = "replicated"  # or "distributed": each rank holds one x-slab of the grid
 
     def __post_init__(self):
         check(is_integer(self.N) and 8 <= self.N <= 4096 and self.N % 2 == 0, "fluid.N",
@@ -83,6 +84,9 @@ class FluidSpec:
         from .kernels import KERNELS
 
         check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
+        from .system import GRID_LAYOUTS
+
+        check(self.layout in GRID_LAYOUTS, "fluid.layout", f"must be one of {', '.join(GRID_LAYOUTS)}", self.layout)
 
 
 @dataclass(frozen=True)
@@ -495,7 +499,7 @@ def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     fluid = None
     if scene.fluid is not None:
         f = scene.fluid
-        fluid = FluidCoupling.build(f.N, mu=f.mu, L=f.L, kernel=f.kernel, comm=comm, fft=fft)
+        fluid = FluidCoupling.build(f.N, mu=f.mu, L=f.L, kernel=f.kernel, comm=comm, fft=fft, layout=f.layout)
     system = ImmersedSystem(bodies, forces, fluid, comm=comm, exact=exact, clock=clock)
     return Built(scene, system, structures, links)
 
@@ -558,5 +562,5 @@ def describe(built):
     else:
         g = system.fluid.grid
         lines.append(f"fluid: {g.N}^{g.dim} periodic grid, L = {g.L:g}, mu = {system.fluid.stokes.mu:g}, "
-                     f"kernel {system.fluid.transfer.kernel.name}, FFT {system.fluid.stokes.backend}")
+                     f"kernel {system.fluid.transfer.kernel.name}, FFT {system.fluid.stokes.backend}, {system.fluid.layout} grid")
     return lines

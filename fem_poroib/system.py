@@ -20,9 +20,10 @@ and ``S F`` is computed as the spread of the nodal forces F̃.  The system is bu
 run contains: without a fluid no grid, transfer or Stokes solver exists (and every body must
 have a drag); each force term is evaluated only if listed.
 
-Under MPI the grid is replicated: each rank spreads its owned network nodes (curves only from
-rank 0) and the grids are summed; every rank interpolates at its owned nodes and at every curve
-point, so each rank's copy of a curve moves identically.
+Under MPI each rank spreads its owned network nodes (curves only from rank 0) and interpolates
+at its owned nodes and at every curve point, so each rank's copy of a curve moves identically.
+The grid is replicated (the ranks' grids are summed) or, with ``FluidCoupling.build(...,
+layout="distributed")``, cut into x-slabs (points travel to the rank whose slab they touch).
 
 Some parts of a scene are not bodies of the fluid: the adhesion points of the crawling cell
 (eqs. 64–67) sit on the substrate and are updated exactly, given the network's motion over the
@@ -45,27 +46,57 @@ from mpi4py import MPI
 
 from .errors import ParameterError, check, is_real
 
-__all__ = ["Body", "Clock", "FluidCoupling", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
+__all__ = ["Body", "Clock", "FluidCoupling", "GRID_LAYOUTS", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
 
 PHASES = ("force", "spread", "stokes", "interpolate", "update")
 
 
+GRID_LAYOUTS = ("replicated", "distributed")
+
+
 @dataclass
 class FluidCoupling:
-    """The Eulerian half of the system: a periodic grid, a Stokes solver and a delta-kernel transfer."""
+    """The Eulerian half of the system: a periodic grid, a Stokes solver and a delta-kernel transfer.
+
+    ``layout`` says where the grid lives: ``"replicated"`` (every rank holds all of it; the ranks'
+    spread grids are summed; the default, and the faster on one machine) or ``"distributed"``
+    (each rank holds one x-slab: :mod:`fem_poroib.distributed`).  Eulerian fields (``body_force``,
+    ``ImmersedSystem.u_grid``, the pressure) are then this rank's part: ``local_slice`` says which.
+    """
 
     grid: object
     stokes: object
     transfer: object
-    body_force: object = None  # a steady Eulerian force density (d, N, .., N) driving a background flow, or None
+    body_force: object = None  # a steady Eulerian force density (this rank's part) driving a background flow, or None
+    layout: str = "replicated"
 
     @classmethod
-    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto"):
+    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto", layout="replicated"):
         from .fluid import PeriodicGrid, StokesFFT
         from .transfer import Transfer
 
+        check(layout in GRID_LAYOUTS, "grid", f"must be one of {', '.join(GRID_LAYOUTS)}", layout)
         grid = PeriodicGrid(N=N, dim=dim, L=L)
+        if layout == "distributed":
+            from .distributed import DistributedStokes, SlabTransfer
+
+            check(fft == "auto", "fft", "the distributed grid transforms with mpi4py-fft; leave the FFT at auto", fft)
+            stokes = DistributedStokes(grid, mu, comm or MPI.COMM_WORLD)
+            return cls(grid, stokes, SlabTransfer(grid, stokes, kernel), layout=layout)
         return cls(grid, StokesFFT(grid, mu, backend=fft, comm=comm), Transfer(grid, kernel, comm=comm))
+
+    @property
+    def local_slice(self):
+        """The part of the global grid this rank holds (index slices along x, y, (z))."""
+        if self.layout == "distributed":
+            return tuple(self.stokes.local_slice)
+        return tuple(slice(0, self.grid.N) for _ in range(self.grid.dim))
+
+    def local_coordinates(self):
+        """This rank's node coordinates along each axis (a list of 1-D arrays, broadcastable with ij indexing)."""
+        axes = self.grid.coordinates()
+        return [a[s].reshape([-1 if b == i else 1 for b in range(self.grid.dim)])
+                for i, (a, s) in enumerate(zip(axes, self.local_slice))]
 
 
 @dataclass

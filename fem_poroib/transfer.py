@@ -93,7 +93,9 @@ def stencil_weights(kid, s, w):
 # --- compiled kernels -----------------------------------------------------------------------------
 # The stencil of a point is stored as ONE wrapped base index per axis (int32, in [0, N)) and the
 # ``width`` weights per axis; its nodes along an axis are base, base+1, .., base+width-1, wrapped
-# modulo N only where base + width > N.  That is checked once per point for the last (contiguous)
+# modulo N only where base + width > N.  The sizes are read per axis from the grid array, so the
+# same loops spread into one rank's x-slab padded with ghost planes (fem_poroib.distributed), whose
+# base indices along x are local and never wrap.  That is checked once per point for the last (contiguous)
 # axis, whose innermost loop then runs over contiguous memory with unsigned indices (numba adds
 # no negative-index wrap-around for unsigned integers, so LLVM vectorises the width-4 rows); the
 # other axes wrap with one compare per row.
@@ -187,9 +189,10 @@ def _stencil(X, inv_h, N, kid, lim, S, Q, base, wts):
 
 @numba.njit(cache=True, fastmath=False)
 def _spread2(F, base, wts, scale, f):
-    N = f.shape[1]
+    N0 = f.shape[1]
+    N = f.shape[2]
     for c in range(2):
-        for i in range(N):
+        for i in range(N0):
             for j in range(N):
                 f[c, i, j] = 0.0
     M = F.shape[0]
@@ -212,8 +215,8 @@ def _spread2(F, base, wts, scale, f):
                 y3 = wts[k, 1, 3]
                 for a in range(4):
                     ia = b0 + a
-                    if ia >= N:
-                        ia -= N
+                    if ia >= N0:
+                        ia -= N0
                     i = np.uint64(ia)
                     wa = wts[k, 0, a]
                     g0 = F0 * wa
@@ -232,8 +235,8 @@ def _spread2(F, base, wts, scale, f):
                 y2 = wts[k, 1, 2]
                 for a in range(3):
                     ia = b0 + a
-                    if ia >= N:
-                        ia -= N
+                    if ia >= N0:
+                        ia -= N0
                     i = np.uint64(ia)
                     wa = wts[k, 0, a]
                     g0 = F0 * wa
@@ -247,8 +250,8 @@ def _spread2(F, base, wts, scale, f):
         else:                                          # the stencil crosses the seam of the last axis
             for a in range(w):
                 ia = b0 + a
-                if ia >= N:
-                    ia -= N
+                if ia >= N0:
+                    ia -= N0
                 wa = wts[k, 0, a]
                 g0 = F0 * wa
                 g1 = F1 * wa
@@ -263,7 +266,8 @@ def _spread2(F, base, wts, scale, f):
 
 @numba.njit(cache=True, fastmath=False)
 def _interp2(u, base, wts, U):
-    N = u.shape[1]
+    N0 = u.shape[1]
+    N = u.shape[2]
     M = U.shape[0]
     w = wts.shape[2]
     u0 = np.uint64(0)
@@ -284,8 +288,8 @@ def _interp2(u, base, wts, U):
                 y3 = wts[k, 1, 3]
                 for a in range(4):
                     ia = b0 + a
-                    if ia >= N:
-                        ia -= N
+                    if ia >= N0:
+                        ia -= N0
                     i = np.uint64(ia)
                     t0 = u[u0, i, j] * y0 + u[u0, i, j + u1] * y1 + u[u0, i, j + u2] * y2 + u[u0, i, j + u3] * y3
                     t1 = u[u1, i, j] * y0 + u[u1, i, j + u1] * y1 + u[u1, i, j + u2] * y2 + u[u1, i, j + u3] * y3
@@ -298,8 +302,8 @@ def _interp2(u, base, wts, U):
                 y2 = wts[k, 1, 2]
                 for a in range(3):
                     ia = b0 + a
-                    if ia >= N:
-                        ia -= N
+                    if ia >= N0:
+                        ia -= N0
                     i = np.uint64(ia)
                     t0 = u[u0, i, j] * y0 + u[u0, i, j + u1] * y1 + u[u0, i, j + u2] * y2
                     t1 = u[u1, i, j] * y0 + u[u1, i, j + u1] * y1 + u[u1, i, j + u2] * y2
@@ -309,8 +313,8 @@ def _interp2(u, base, wts, U):
         else:
             for a in range(w):
                 ia = b0 + a
-                if ia >= N:
-                    ia -= N
+                if ia >= N0:
+                    ia -= N0
                 t0 = 0.0
                 t1 = 0.0
                 for b in range(w):
@@ -329,10 +333,12 @@ def _interp2(u, base, wts, U):
 
 @numba.njit(cache=True, fastmath=False)
 def _spread3(F, base, wts, scale, f):
-    N = f.shape[1]
+    N0 = f.shape[1]
+    N1 = f.shape[2]
+    N = f.shape[3]
     for c in range(3):
-        for i in range(N):
-            for j in range(N):
+        for i in range(N0):
+            for j in range(N1):
                 for l in range(N):
                     f[c, i, j, l] = 0.0
     M = F.shape[0]
@@ -356,14 +362,14 @@ def _spread3(F, base, wts, scale, f):
         z3 = wts[k, 2, 3] if w == 4 else 0.0
         for a in range(w):
             ia = b0 + a
-            if ia >= N:
-                ia -= N
+            if ia >= N0:
+                ia -= N0
             i = np.uint64(ia)
             wa = wts[k, 0, a]
             for b in range(w):
                 jb = b1 + b
-                if jb >= N:
-                    jb -= N
+                if jb >= N1:
+                    jb -= N1
                 j = np.uint64(jb)
                 wab = wa * wts[k, 1, b]
                 g0 = F0 * wab
@@ -405,7 +411,9 @@ def _spread3(F, base, wts, scale, f):
 
 @numba.njit(cache=True, fastmath=False)
 def _interp3(u, base, wts, U):
-    N = u.shape[1]
+    N0 = u.shape[1]
+    N1 = u.shape[2]
+    N = u.shape[3]
     M = U.shape[0]
     w = wts.shape[2]
     u0 = np.uint64(0)
@@ -427,14 +435,14 @@ def _interp3(u, base, wts, U):
         s2 = 0.0
         for a in range(w):
             ia = b0 + a
-            if ia >= N:
-                ia -= N
+            if ia >= N0:
+                ia -= N0
             i = np.uint64(ia)
             wa = wts[k, 0, a]
             for b in range(w):
                 jb = b1 + b
-                if jb >= N:
-                    jb -= N
+                if jb >= N1:
+                    jb -= N1
                 j = np.uint64(jb)
                 wab = wa * wts[k, 1, b]
                 if fast and w == 4:

@@ -1,26 +1,67 @@
-"""Run by tests/test_distributed.py (serially and under mpirun): the slab solver against the replicated one."""
+"""Run by tests/test_distributed.py (serially and under mpirun): the slab-distributed grid against the replicated one.
+
+1. Stokes: the slab solver's velocity and pressure against the replicated solver's.
+2. Transfer: spreading and interpolation on the slabs (points owned in a partition unrelated to
+   the slabs, some outside the box) against the replicated transfer, for every kernel.
+"""
 
 import sys
 
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.distributed import DistributedStokes
+from fem_poroib.distributed import DistributedStokes, SlabTransfer
 from fem_poroib.fluid import PeriodicGrid, StokesFFT
+from fem_poroib.transfer import Transfer
 
 comm = MPI.COMM_WORLD
-worst = 0.0
+worst = {"stokes": 0.0, "spread": 0.0, "interpolate": 0.0}
+
+
+def note(key, value):
+    worst[key] = max(worst[key], comm.allreduce(float(value), op=MPI.MAX))
+
+
 for dim, N in ((2, 32), (3, 16), (3, 24)):
     grid = PeriodicGrid(N=N, dim=dim)
     f = comm.bcast(np.random.default_rng(dim * N).standard_normal(grid.vector_shape) if comm.rank == 0 else None)
-    ref = StokesFFT(grid, 0.7, backend="scipy").solve(f)
+    ref_u, ref_p = StokesFFT(grid, 0.7, backend="scipy").solve(f, pressure=True)
     solver = DistributedStokes(grid, 0.7, comm)
-    local = solver.solve(solver.scatter(f))
+    local, p = solver.solve(solver.scatter(f), pressure=True)
     assert local.shape == (dim,) + solver.local_shape
     u = solver.gather(local)
+    note("stokes", np.abs(local - solver.scatter(ref_u)).max() / np.abs(ref_u).max())
+    note("stokes", np.abs(p - solver.scatter(ref_p[None])[0]).max() / np.abs(ref_p).max())
     if comm.rank == 0:
-        worst = max(worst, float(np.abs(u - ref).max() / np.abs(ref).max()))
+        assert np.abs(u - ref_u).max() <= 1e-12 * np.abs(ref_u).max()
         assert solver.local_shape[0] == N // comm.size or comm.size > N
+
+for dim, N, kernel in ((2, 32, "peskin4"), (3, 16, "peskin4"), (3, 20, "peskin3"), (2, 16, "cosine")):
+    grid = PeriodicGrid(N=N, dim=dim)
+    rng = np.random.default_rng(dim + N)
+    X = rng.uniform(-0.3, 1.3, (301, dim))  # some outside [0, 1)^d: periodic images
+    F = rng.standard_normal(X.shape)
+    u = rng.standard_normal(grid.vector_shape)
+    ref = Transfer(grid, kernel)
+    ref.set_points(X)
+    f_ref, U_ref = ref.spread(F), ref.interpolate(u)
+    mine = np.arange(len(X)) % comm.size == comm.size - 1 - comm.rank
+    stokes = DistributedStokes(grid, 1.0, comm)
+    tr = SlabTransfer(grid, stokes, kernel)
+    tr.set_points(X[mine])
+    note("spread", np.abs(tr.spread(F[mine]) - stokes.scatter(f_ref)).max() / np.abs(f_ref).max())
+    note("interpolate", np.abs(tr.interpolate(stokes.scatter(u)) - U_ref[mine]).max() / np.abs(U_ref).max())
+    # a point with NaN on one rank: every rank raises the same one-line error (no rank waits for the others)
+    bad = X[mine].copy()
+    if comm.rank == comm.size - 1:
+        bad[0, 0] = np.nan
+    try:
+        tr.set_points(bad)
+        raise SystemExit("a NaN position was accepted")
+    except ValueError as exc:
+        assert "positions must be finite" in str(exc)
+    tr.set_points(bad, strict=False)  # inside a run: the bad rank's points carry nothing, the run's check reports it
+    assert comm.allreduce(tr.lost, op=MPI.LOR) and tr.lost == (comm.rank == comm.size - 1)
 if comm.rank == 0:
-    print(f"worst relative difference {worst:.3e}")
-    sys.exit(0 if worst < 1e-10 else 1)
+    print("worst relative difference " + ", ".join(f"{k} {v:.3e}" for k, v in worst.items()))
+    sys.exit(0 if max(worst.values()) < 1e-12 else 1)

@@ -21,8 +21,9 @@ def max_force_error(energy, positions, forces, nodes, eps=1e-6):
     return worst / np.abs(forces).max()
 
 
-def launch(args, nproc=1, timeout=600):
-    """Run ``python ARGS`` from the repository root (under ``mpirun -n nproc`` if nproc > 1)."""
+def launch(args, nproc=1, timeout=600, oversubscribe=False):
+    """Run ``python ARGS`` from the repository root (under ``mpirun -n nproc`` if nproc > 1; more ranks
+    than cores only with ``oversubscribe``)."""
     import os
     import subprocess
     import sys
@@ -31,6 +32,6 @@ def launch(args, nproc=1, timeout=600):
     root = Path(__file__).resolve().parent.parent
     cmd = [sys.executable, *map(str, args)]
     if nproc > 1:
-        cmd = ["mpirun", "-n", str(nproc), *cmd]
+        cmd = ["mpirun", "-n", str(nproc), *(["--oversubscribe"] if oversubscribe else []), *cmd]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root,
                           env=dict(os.environ, PYTHONPATH=str(root)))

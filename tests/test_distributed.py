@@ -1,8 +1,10 @@
-"""The slab-distributed Stokes solver (mpi4py-fft) gives the replicated solver's velocity."""
+"""The slab-distributed grid (mpi4py-fft) gives the replicated grid's results: solver, transfer, whole runs, output, restart."""
 
+import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from helpers import launch
 
@@ -18,7 +20,76 @@ def test_distributed_matches_replicated(nproc):
         pytest.skip("needs mpirun")
     r = launch([ROOT / "tests" / "distributed_check.py"], nproc=nproc, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "worst relative difference" in r.stdout
+    assert "worst relative difference stokes" in r.stdout
+
+
+def needs_mpirun():
+    if shutil.which("mpirun") is None:
+        pytest.skip("needs mpirun")
+
+
+RADIAL = ROOT / "demos" / "radial_relaxation.py"
+
+
+@pytest.mark.parametrize("dim, N, t_end", [(2, 32, "0.005"), (3, 16, "0.02")])
+def test_distributed_run_matches_the_serial_replicated_run(tmp_path, dim, N, t_end):
+    """The whole immersed system on slabs under mpirun -n 2 = the serial replicated run to 1e-10, fluid output too."""
+    needs_mpirun()
+    args = ["--dim", str(dim), "--N", str(N), "--t-end", t_end]
+    serial = launch([RADIAL, *args, "--save", str(tmp_path / "a.npz"), "--output", str(tmp_path / "a")])
+    assert serial.returncode == 0, serial.stderr
+    slabs = launch([RADIAL, *args, "--grid", "distributed", "--save", str(tmp_path / "b.npz"),
+                    "--output", str(tmp_path / "b")], nproc=2)
+    assert slabs.returncode == 0, slabs.stderr
+    assert "distributed grid, 2 rank(s)" in slabs.stdout
+    a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
+    assert int(a["steps"]) == int(b["steps"]) > 5
+    assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()  # measured 6e-14 (3-D)
+    from fem_poroib.output import read_vti
+
+    last = sorted((tmp_path / "b").glob("fluid_*.pvti"))[-1]
+    assert len(list((tmp_path / "b").glob(last.stem + "_p*.vti"))) == 2  # one piece per rank
+    whole, pieces = read_vti(tmp_path / "a" / (last.stem + ".vti")), read_vti(last)
+    for name in ("velocity", "pressure"):
+        assert pieces[name].shape == whole[name].shape
+        assert np.abs(pieces[name] - whole[name]).max() <= 1e-10 * np.abs(whole[name]).max()
+
+
+def test_distributed_restart_continues_bit_for_bit(tmp_path):
+    """A 2-rank run on slabs, stopped at a checkpoint and restarted, ends exactly where the straight run does."""
+    needs_mpirun()
+    args = ["--dim", "3", "--N", "16", "--dt", "1e-3", "--grid", "distributed"]
+    whole, part, ck = tmp_path / "w.npz", tmp_path / "p.npz", tmp_path / "ck.npz"
+    assert launch([RADIAL, *args, "--t-end", "0.03", "--save", str(whole)], nproc=2).returncode == 0
+    assert launch([RADIAL, *args, "--t-end", "0.02", "--checkpoint", str(ck), "--checkpoint-every", "0.01"],
+                  nproc=2).returncode == 0
+    r = launch([RADIAL, *args, "--t-end", "0.03", "--restart", str(ck), "--save", str(part)], nproc=2)
+    assert r.returncode == 0 and "restarted from" in r.stdout, r.stderr
+    a, b = np.load(whole), np.load(part)
+    assert int(a["steps"]) == int(b["steps"]) == 30 and np.array_equal(a["q"], b["q"])
+
+
+def test_ball_in_flow_on_slabs_matches_the_replicated_grid(tmp_path):
+    """The body force of the shear flow lives on each rank's slab: same ball as the serial replicated run."""
+    needs_mpirun()
+    args = [ROOT / "demos" / "ball_in_flow.py", "--N", "16", "--t-end", "0.06", "--progress", "0", "--out", str(tmp_path)]
+    runs = {}
+    for grid, n in (("replicated", 1), ("distributed", 2)):
+        path = tmp_path / f"{grid}.json"
+        r = launch([*args, "--grid", grid, "--json", str(path)], nproc=n)
+        assert r.returncode == 0, r.stderr
+        runs[grid] = json.loads(path.read_text())
+    for key in ("volume_ratio_end", "angular_velocity_z_end", "mean_relative_speed"):
+        a, b = runs["replicated"][key], runs["distributed"][key]
+        assert abs(a - b) <= 1e-10 * abs(a), (key, a, b)
+
+
+def test_slabs_thinner_than_the_ghost_layer_are_refused():
+    needs_mpirun()
+    r = launch([RADIAL, "--dim", "3", "--N", "16", "--grid", "distributed", "--t-end", "0.001"], nproc=6,
+               oversubscribe=True)  # 16 planes on 6 ranks: two slabs of 2
+    assert r.returncode == 2 and "N: every rank's slab must be at least 3 x-planes thick" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def test_benchmark_checks_the_exact_solution(tmp_path):
@@ -30,3 +101,21 @@ def test_benchmark_checks_the_exact_solution(tmp_path):
     assert r.returncode == 0, r.stderr
     row = json.loads(path.read_text())
     assert row["max_error"] < 1e-12 and row["ranks"] == 2 and [tuple(s) for s in row["local_shapes"]] == [(8, 16, 16)] * 2
+
+
+def test_scaling_benchmark_quick(tmp_path):
+    """benchmarks/scaling.py --quick: both layouts on 1 and 2 ranks, phases and memory per rank, same state."""
+    needs_mpirun()
+    r = launch([ROOT / "benchmarks" / "scaling.py", "--quick", "--out", str(tmp_path)], timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "scaling_strong_N16.json").read_text())["rows"]
+    assert [(x["grid"], x["ranks"]) for x in rows] == [("replicated", 1), ("distributed", 1), ("replicated", 2),
+                                                        ("distributed", 2)]
+    for x in rows:
+        assert x["state"] == "ok" and len(x["per_rank"]) == x["ranks"]
+        assert all(p["peak_mb"] >= p["before_grid_mb"] > 0 for p in x["per_rank"])
+        assert abs(x["max_displacement"] - rows[0]["max_displacement"]) <= 1e-10 * rows[0]["max_displacement"]
+    two = rows[3]
+    assert [p["x_planes"] for p in two["per_rank"]] == [8, 8] and two["median_s"]["exchange"] > 0
+    assert rows[2]["median_s"]["exchange"] == 0
+    assert (tmp_path / "scaling_strong_N16.png").stat().st_size > 0

@@ -132,10 +132,7 @@ def test_restart_continues_identically(tmp_path, nproc):
     assert "restarted from" in r.stdout
     a, b = np.load(whole), np.load(part)
     assert int(b["steps"]) == int(a["steps"]) == 60
-    if nproc == 1:
-        assert np.array_equal(a["q"], b["q"])  # bit for bit
-    else:  # the partition (and so the order of sums) may differ between two launches: rounding
-        assert np.abs(a["q"] - b["q"]).max() <= 1e-12 * np.abs(a["q"]).max()
+    assert np.array_equal(a["q"], b["q"])  # bit for bit, also in parallel (one Scotch thread: the same partition)
 
 
 def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
