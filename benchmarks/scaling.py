@@ -108,11 +108,11 @@ def launch_case(args, N, mesh_h, grid, ranks):
     # os.environ, not the process's C environment: MPI (imported here) adds its own variables to the latter,
     # and an mpirun that inherits them fails without a word
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=dict(os.environ))
-    if r.returncode != 0 or "{" not in r.stdout:
+    if r.returncode != 0 or '{"N":' not in r.stdout:
         raise SystemExit(f"scaling: the case N = {N}, {grid}, {ranks} rank(s) failed ({shlex.join(cmd)}):\n"
                          f"{(r.stderr.strip() or r.stdout.strip())[-2000:]}")
-    line = [ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1]
-    return json.JSONDecoder().raw_decode(line)[0]  # mpirun may append a terminal escape to the line
+    start = r.stdout.rindex('{"N":')  # mpirun may put terminal escapes around the line
+    return json.JSONDecoder().raw_decode(r.stdout[start:])[0]
 
 
 def even(x):

@@ -176,7 +176,8 @@ def main(argv=None):
     add_grid_argument(parser)
     parser.add_argument("--save", default=None, help="write the final state to this .npz file")
     parser.add_argument("--checkpoint", default=None,
-                        help="checkpoint file (.npz; default: <save>.checkpoint.npz, or radial_relaxation.checkpoint.npz)")
+                        help="checkpoint file (.npz, gathered; or .ckpt, a folder written by every rank; default: "
+                             "<save>.checkpoint.npz, or radial_relaxation.checkpoint.npz)")
     parser.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
                         help="simulated time between checkpoints (0: none; Ctrl-C always writes one)")
     parser.add_argument("--restart", default=None, help="continue from this checkpoint")
@@ -206,12 +207,13 @@ def main(argv=None):
     stem = args.save[:-4] if args.save else "radial_relaxation"
     failure_path = stem + ".last_good.npz"
     checkpoint = args.checkpoint or stem + ".checkpoint.npz"
-    check(checkpoint.endswith(".npz"), "checkpoint", "checkpoint file name must end in .npz", checkpoint)
+    check(checkpoint.endswith((".npz", ".ckpt")), "checkpoint",
+          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", checkpoint)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     check(math.isfinite(args.progress) and args.progress >= 0, "progress", "must be a finite number of seconds >= 0",
           args.progress)
-    check_writable(checkpoint, "checkpoint", comm)
+    check_writable(checkpoint, "checkpoint", comm, folder=checkpoint.endswith(".ckpt"))
     t_setup = time.perf_counter()
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,

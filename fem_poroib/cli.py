@@ -284,14 +284,15 @@ def _run(args):
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     checkpoint = args.checkpoint or str(Path(args.scene).with_suffix(".checkpoint.npz"))
-    check(checkpoint.endswith(".npz"), "checkpoint", "checkpoint file name must end in .npz", checkpoint)
-    check_writable(checkpoint, "checkpoint", comm)
+    check(checkpoint.endswith((".npz", ".ckpt")), "checkpoint",
+          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", checkpoint)
+    check_writable(checkpoint, "checkpoint", comm, folder=checkpoint.endswith(".ckpt"))
     built = build(scene, comm)
     say = printer(comm)
     for line in describe(built):
         say(line)
     sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint, progress_every=args.progress,
-                     failure_path=checkpoint[:-4] + ".last_good.npz", **scene.time.stepping())
+                     failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz", **scene.time.stepping())
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")

@@ -16,7 +16,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .errors import InstabilityError, Interrupted, ParameterError, check, is_integer, is_real
-from .io import save_npz_atomic
+from . import checkpoint as checkpoints
 
 _INTERRUPT_CHECK = 10  # steps between the ranks' common look at the interrupt flag
 
@@ -271,8 +271,9 @@ class Simulation:
     hold the whole state: every structure's positions (a network's displacement of every node, in
     input-mesh order; a curve's points), the step,
     the time, Δt and the integrator; :meth:`restore` continues from one exactly as if the run had
-    not stopped (explicit Euler carries no other state).  Files are written atomically, so a run
-    killed at any moment leaves the last checkpoint readable.  Inside ``with sim.interruptible():``
+    not stopped (explicit Euler carries no other state).  A ``.npz`` path is gathered on rank 0, a
+    ``.ckpt`` path is a folder every rank writes its own part into (:mod:`fem_poroib.checkpoint`);
+    both are written atomically, so a run killed at any moment leaves the last checkpoint readable.  Inside ``with sim.interruptible():``
     a SIGINT (Ctrl-C) makes every rank stop at the same step, write a checkpoint and raise
     :class:`Interrupted`.
     """
@@ -522,36 +523,23 @@ class Simulation:
 
     # --- checkpoints ------------------------------------------------------------------------
     def checkpoint(self, path, **extra):
-        """Write the whole state to ``path`` (.npz, atomically, from rank 0; collective)."""
-        state = self.system.gather_state()
-        if state is not None:
-            integrator_state = getattr(self.integrator, "state", dict)()
-            state.update(t=self.t, t0=self.t0, steps=self.step_count, steps0=self._n0, dt=self.dt,
-                         integrator=self.integrator.name,
-                         **{f"integrator__{k}": v for k, v in integrator_state.items()}, **self.metadata, **extra)
-            save_npz_atomic(path, **state)
-        return path
+        """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank.
+
+        Both are written atomically (:mod:`fem_poroib.checkpoint`).
+        """
+        integrator_state = getattr(self.integrator, "state", dict)()
+        scalars = dict(t=self.t, t0=self.t0, steps=self.step_count, steps0=self._n0, dt=self.dt,
+                       integrator=self.integrator.name,
+                       **{f"integrator__{k}": v for k, v in integrator_state.items()}, **self.metadata, **extra)
+        return checkpoints.save(self.system, path, scalars)
 
     def restore(self, path):
         """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks)."""
-        comm = self.system.comm
-        data, error = None, None
-        if comm.rank == 0:
-            try:
-                with np.load(path, allow_pickle=False) as f:
-                    data = {k: f[k] for k in f.files}
-                for key in ("steps", "t0", "dt", "integrator"):
-                    if key not in data:
-                        raise KeyError(key)
-            except (OSError, ValueError, KeyError) as exc:
-                error = ParameterError("restart", f"not a readable checkpoint ({type(exc).__name__}: {exc})", str(path))
-        data, error = comm.bcast((data, error), root=0)
-        if error is not None:
-            raise error
+        data, restore_system = checkpoints.load(self.system, path)
         if str(data["integrator"]) != self.integrator.name:
             raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
                                  f"not {self.integrator.name}", str(path))
-        self.system.restore_state(data)
+        restore_system()
         if hasattr(self.integrator, "set_state"):
             prefix = "integrator__"
             self.integrator.set_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)})

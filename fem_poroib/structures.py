@@ -102,12 +102,24 @@ class Network:
         s, q, dA, ids = (self.gather(a) for a in (self.s, self.q_owned, self.dA, self.global_ids))
         return None if s is None else {"s": s, "q": q, "dA": dA, "ids": ids}
 
-    def restore_state(self, data, name="network"):
-        """Set the displacement from gathered arrays (input-ordered, any partition; collective)."""
+    def rank_state(self):
+        """This rank's part of :meth:`gather_state` (its owned nodes, by input id; no communication)."""
+        order = np.argsort(self.global_ids, kind="stable")
+        return {"s": self.s[order], "q": self.q_owned[order], "dA": self.dA[order], "ids": self.global_ids[order]}
+
+    def owns_state(self, data):
+        """True if ``data`` is a :meth:`rank_state` of exactly this rank's nodes."""
+        return "ids" in data and np.array_equal(data["ids"], np.sort(self.global_ids))
+
+    def restore_state(self, data, name="network", whole=True):
+        """Set the displacement from gathered arrays (input-ordered, any partition; collective).
+
+        With ``whole=False`` the arrays need only hold this rank's nodes (a :meth:`rank_state`).
+        """
         ids, s_all, q_all = data["ids"], data["s"], data["q"]
         at = np.searchsorted(ids, self.global_ids)
         inside = at < ids.size
-        if (ids.size != self.n_global or not np.all(inside)
+        if ((whole and ids.size != self.n_global) or not np.all(inside)
                 or not np.array_equal(ids[np.minimum(at, ids.size - 1)], self.global_ids)
                 or not np.array_equal(s_all[at], self.s)):
             raise ParameterError("restart", f"the checkpoint's {name} is another network (nodes or coordinates differ)")
@@ -303,7 +315,7 @@ class Curve:
     def gather_state(self):
         return {"s": self.s, "X": self.X} if self.comm.rank == 0 else None
 
-    def restore_state(self, data, name=None):
+    def restore_state(self, data, name=None, whole=True):
         if "X" not in data or data["X"].shape != self.X.shape or not np.array_equal(data["s"], self.s):
             raise ParameterError("restart", f"the checkpoint has no curve {name or self.name!r} of this shape")
         self.X[:] = data["X"]

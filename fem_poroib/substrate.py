@@ -173,12 +173,24 @@ class Adhesions:
         return "NaN/Inf in the adhesion points" if bad else None
 
     def gather_state(self):
-        X = self.network.gather(self.X)
-        return None if X is None else {"X": X, "ids": self.network.gather(self.network.global_ids)}
+        X, ids = self.network.gather(self.X), self.network.gather(self.network.global_ids)  # both collective
+        return None if X is None else {"X": X, "ids": ids}
 
-    def restore_state(self, data, name=None):
-        if "X" not in data or "ids" not in data or data["X"].shape != (self.network.n_global, self.X.shape[1]):
+    def rank_state(self):
+        """This rank's part of :meth:`gather_state` (the points of its owned nodes, by input id)."""
+        ids = self.network.global_ids
+        order = np.argsort(ids, kind="stable")
+        return {"X": self.X[order], "ids": ids[order]}
+
+    def owns_state(self, data):
+        return "ids" in data and np.array_equal(data["ids"], np.sort(self.network.global_ids))
+
+    def restore_state(self, data, name=None, whole=True):
+        n = self.network.n_global if whole else self.X.shape[0]
+        ids = data.get("ids")
+        at = np.searchsorted(ids, self.network.global_ids) if ids is not None else None
+        if ("X" not in data or ids is None or data["X"].shape != (n, self.X.shape[1])
+                or not np.array_equal(ids[np.minimum(at, ids.size - 1)], self.network.global_ids)):
             raise ParameterError("restart", f"the checkpoint has no adhesion points {name or self.name!r} "
                                  "for this network")
-        at = np.searchsorted(data["ids"], self.network.global_ids)
         self.X[:] = data["X"][at]

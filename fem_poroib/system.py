@@ -352,11 +352,15 @@ class ImmersedSystem:
             state.update({prefix + k: v for k, v in gathered.items()})
         return state if self.comm.rank == 0 else None
 
-    def restore_state(self, data):
-        """Set every body's state from a gathered checkpoint dict (on every rank; collective)."""
+    def restore_state(self, data, whole=True):
+        """Set every body's state from a gathered checkpoint dict (on every rank; collective).
+
+        With ``whole=False`` the distributed parts hold only this rank's nodes (a per-rank checkpoint).
+        """
         for name, part in self._named_parts():
             prefix = "" if name == "network" else f"{name}__"
-            part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name)
+            part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
+                               whole=whole)
 
     def _named_parts(self):
         return [(b.name, b.structure) for b in self.bodies] + [(e.name, e) for e in self.exact]

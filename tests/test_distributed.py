@@ -119,3 +119,97 @@ def test_scaling_benchmark_quick(tmp_path):
     assert [p["x_planes"] for p in two["per_rank"]] == [8, 8] and two["median_s"]["exchange"] > 0
     assert rows[2]["median_s"]["exchange"] == 0
     assert (tmp_path / "scaling_strong_N16.png").stat().st_size > 0
+
+
+def processes_with(text):
+    """Process ids whose command line contains ``text`` (from /proc)."""
+    import os
+
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                    if text.encode() in fh.read():
+                        found.append(int(entry))
+            except OSError:
+                pass
+    return found
+
+
+def test_killed_parallel_run_keeps_its_last_per_rank_checkpoint(tmp_path):
+    """mpirun -n 2 on slabs, a per-rank checkpoint every 5 steps, SIGKILL to every process at some moment:
+    the manifest names a complete step folder, and a restart from it reaches the straight run's state."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    needs_mpirun()
+    ck = tmp_path / "run.ckpt"
+    args = ["--dim", "3", "--N", "16", "--dt", "1e-4", "--grid", "distributed"]
+    cmd = ["mpirun", "-n", "2", sys.executable, str(RADIAL), *args, "--t-end", "10", "--checkpoint", str(ck),
+           "--checkpoint-every", "5e-4"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (ck / "manifest.npz").exists():
+            time.sleep(0.2)
+        assert (ck / "manifest.npz").exists(), "no checkpoint was written"
+        time.sleep(2.0)
+        for pid in processes_with(str(ck)):  # both ranks and mpirun at once (the ranks are not in mpirun's group)
+            os.kill(pid, signal.SIGKILL)
+        p.wait(timeout=60)
+        deadline = time.time() + 30
+        while processes_with(str(ck)) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not processes_with(str(ck)), "a rank survived SIGKILL"
+    finally:
+        if p.poll() is None:
+            p.kill()
+    with np.load(ck / "manifest.npz") as m:
+        steps, step = int(m["steps"]), str(m["step"])
+    assert steps > 0 and steps % 5 == 0
+    assert sorted(f.name for f in (ck / step).iterdir()) == ["rank00000.npz", "rank00001.npz"]
+    t = steps * 1e-4 + 1e-3
+    straight, rest = tmp_path / "s.npz", tmp_path / "r.npz"
+    assert launch([RADIAL, *args, "--t-end", repr(t), "--save", str(straight)], nproc=2).returncode == 0
+    r = launch([RADIAL, *args, "--t-end", repr(t), "--restart", str(ck), "--save", str(rest),
+                "--checkpoint", str(tmp_path / "other.ckpt")], nproc=2)
+    assert r.returncode == 0 and f"at step {steps}" in r.stdout, r.stderr
+    a, b = np.load(straight), np.load(rest)
+    assert int(a["steps"]) == int(b["steps"]) and np.array_equal(a["q"], b["q"])
+
+
+def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_one(tmp_path, monkeypatch):
+    """A crash after the rank files of a new checkpoint but before its manifest: restart finds the previous one."""
+    from fem_poroib.cli import load_script
+
+    from fem_poroib import checkpoint
+
+    demo = load_script(RADIAL)
+    sim, _ = demo.setup(N=16, dt=1e-3, problem=demo.RadialProblem(dim=3))
+    ck = tmp_path / "run.ckpt"
+    sim.advance(3)
+    sim.checkpoint(ck)
+    q3 = sim.system.network.q_owned.copy()
+    sim.advance(2)
+    real = checkpoint.save_npz_atomic
+
+    def crash_at_manifest(path, **arrays):
+        if Path(path).name == checkpoint.MANIFEST:
+            raise KeyboardInterrupt("killed")
+        return real(path, **arrays)
+
+    monkeypatch.setattr(checkpoint, "save_npz_atomic", crash_at_manifest)
+    with pytest.raises(KeyboardInterrupt):
+        sim.checkpoint(ck)
+    monkeypatch.undo()
+    assert (ck / "step000000000005").is_dir()  # the new rank file is there, but nothing names it
+    fresh, _ = demo.setup(N=16, dt=1e-3, problem=demo.RadialProblem(dim=3))
+    fresh.restore(ck)
+    assert fresh.step_count == 3 and np.array_equal(fresh.system.network.q_owned, q3)
+    fresh.checkpoint(ck)  # the next checkpoint removes the orphaned step folder
+    assert sorted(p.name for p in ck.iterdir()) == ["manifest.npz", "step000000000003"]

@@ -161,13 +161,36 @@ def test_poroelastic_scene_restart_under_mpi(tmp_path):
     assert r.returncode == 0, r.stderr
     a, b = np.load(straight), np.load(rest)
     assert int(a["steps"]) == int(b["steps"]) == 100
-    # two launches under MPI differ at rounding level (the partition's summation order), not more
-    for key in ("membrane__X", "cortex__X"):
-        assert np.allclose(a[key], b[key], rtol=0, atol=1e-12)
+    # bit for bit: the partition is the same in every launch (one Scotch thread, fem_poroib.meshes)
     keys = [k for k in a.files if k.endswith("q")]
     assert keys
-    for key in keys:
-        assert np.abs(a[key]).max() > 1e-6 and np.allclose(a[key], b[key], rtol=0, atol=1e-12)
+    for key in ["membrane__X", "cortex__X", *keys]:
+        assert np.abs(a[key]).max() > 1e-6 and np.array_equal(a[key], b[key]), key
+
+
+def test_per_rank_checkpoint_of_a_crawl_restarts_on_any_rank_count(tmp_path):
+    """A .ckpt folder (every rank its own file: network, adhesion points; membrane in rank 0's) written by
+    2 ranks: restarted on 2 ranks it continues bit for bit, on 1 rank to rounding."""
+    scene = str(DEMOS / "crawl_poroelastic.toml")
+    common = ["--set", "time.adapt_every=0.02", "--progress", "0"]
+    straight, ck = tmp_path / "s.npz", tmp_path / "h.ckpt"
+    assert cli("run", scene, "--t-end", "0.06", "--checkpoint", str(straight), *common, nproc=2).returncode == 0
+    r = cli("run", scene, "--t-end", "0.04", "--checkpoint", str(ck), *common, nproc=2)
+    assert r.returncode == 0, r.stderr
+    (step,) = [p.name for p in ck.iterdir() if p.is_dir()]
+    assert sorted(p.name for p in (ck / step).iterdir()) == ["rank00000.npz", "rank00001.npz"]
+    a = np.load(straight)
+    for n in (2, 1):
+        rest = tmp_path / f"r{n}.npz"
+        r = cli("run", scene, "--t-end", "0.06", "--restart", str(ck), "--checkpoint", str(rest), *common, nproc=n)
+        assert r.returncode == 0, r.stderr
+        b = np.load(rest)
+        assert int(a["steps"]) == int(b["steps"])
+        for key in ("adhesion__X", "cytoskeleton__q", "membrane__X"):
+            if n == 2:
+                assert np.array_equal(a[key], b[key]), key
+            else:  # another partition: the sums in another order
+                assert np.abs(a[key] - b[key]).max() <= 1e-10 * np.abs(a[key]).max(), key
 
 
 def _run_straight_and_restarted(tmp_path, scene, common, t_end, t_half):

@@ -1,0 +1,164 @@
+"""Checkpoints: the whole state of a run, gathered in one ``.npz`` or written by every rank (``.ckpt``).
+
+Two layouts, chosen by the file name:
+
+* ``name.npz`` — *gathered*: rank 0 collects every structure's state (in input-mesh order) and
+  writes one file atomically.  Simple, and readable by the demos' tools; rank 0 holds the whole
+  Lagrangian state while it writes.
+* ``name.ckpt`` — *per rank*, for runs at scale: a folder in which every rank writes the part of
+  the state it owns, ``step<NNN>/rank<RRRRR>.npz`` (its network nodes with their input ids; the
+  replicated parts, curves, only in rank 0's file), and then rank 0 writes ``manifest.npz`` (the
+  step's scalars, the rank count and the name of the step folder) and removes the older step
+  folders.  Every file is written to a temporary name and renamed, and the manifest only names a
+  step folder all ranks have finished: a run killed at any moment leaves the previous complete
+  checkpoint (it loses at most the steps since that one).  No rank gathers anything.
+
+Restart reads either layout on any number of ranks.  From a per-rank checkpoint, when the rank
+count and the partition are those of the run that wrote it (the partition is reproducible, see
+:mod:`fem_poroib.meshes`), every rank reads only its own file; otherwise rank 0 assembles the
+gathered state from all files and the usual input-ordered restore follows.
+"""
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ParameterError
+from .io import save_npz_atomic
+
+__all__ = ["save", "load"]
+
+MANIFEST = "manifest.npz"
+
+
+def per_rank(path):
+    return str(path).endswith(".ckpt")
+
+
+def _prefix(name):
+    return "" if name == "network" else f"{name}__"
+
+
+def save(system, path, scalars):
+    """Write the state of ``system`` and the run's ``scalars`` (a dict) to ``path`` (collective)."""
+    if not per_rank(path):
+        state = system.gather_state()
+        if state is not None:
+            state.update(scalars)
+            save_npz_atomic(path, **state)
+        return path
+    comm = system.comm
+    folder = Path(path)
+    step = f"step{int(scalars['steps']):012d}"
+    own, local = {}, []
+    for name, part in system._named_parts():
+        prefix = _prefix(name)
+        if hasattr(part, "rank_state"):  # owned nodes, sorted by input id
+            own.update({prefix + k: v for k, v in part.rank_state().items()})
+            local.append(prefix)
+        else:  # replicated (curves): rank 0's copy
+            gathered = part.gather_state()
+            if gathered is not None:
+                own.update({prefix + k: v for k, v in gathered.items()})
+    error = None
+    try:
+        save_npz_atomic(folder / step / f"rank{comm.rank:05d}.npz", **own)
+    except OSError as exc:
+        error = f"rank {comm.rank}: {exc.strerror or exc}"
+    errors = [e for e in comm.allgather(error) if e]
+    if errors:  # every rank raises; the manifest still names the last complete checkpoint
+        raise ParameterError("checkpoint", f"cannot write the per-rank checkpoint ({errors[0]})", str(folder))
+    if comm.rank == 0:
+        save_npz_atomic(folder / MANIFEST, step=step, ranks=comm.size, local=np.array(local, dtype=str), **scalars)
+        for old in folder.glob("step*"):
+            if old.name != step and old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+        for tmp in folder.glob(".*.tmp"):  # a temporary left by a rank killed while writing
+            os.unlink(tmp)
+    comm.barrier()
+    return path
+
+
+def _read(path):
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def load(system, path):
+    """Read ``path``: (the run's scalars, a function that sets the system's state from it) (collective).
+
+    The scalars come first, so that the caller can refuse a checkpoint of another run before the
+    state is touched.
+    """
+    comm = system.comm
+    data, error = None, None
+    if comm.rank == 0:
+        try:
+            data = _read(Path(path) / MANIFEST if per_rank(path) else path)
+            for key in ("steps", "t0", "dt", "integrator"):
+                if key not in data:
+                    raise KeyError(key)
+        except (OSError, ValueError, KeyError) as exc:
+            error = ParameterError("restart", f"not a readable checkpoint ({type(exc).__name__}: {exc})", str(path))
+    data, error = comm.bcast((data, error), root=0)
+    if error is not None:
+        raise error
+    if not per_rank(path):
+        return data, lambda: system.restore_state(data)
+    folder = Path(path) / str(data["step"])
+    return data, lambda: _restore_per_rank(system, folder, int(data["ranks"]), [str(p) for p in data["local"]])
+
+
+def _belongs(key, prefix):
+    """Is ``key`` one of the part's with this prefix ("" is the network body's: keys without "__")?"""
+    return key.startswith(prefix) if prefix else "__" not in key
+
+
+def _restore_per_rank(system, folder, ranks, local):
+    comm = system.comm
+    shared, error = None, None
+    if comm.rank == 0:  # the replicated parts are in rank 0's file only
+        try:
+            first = _read(folder / "rank00000.npz")
+            shared = {k: v for k, v in first.items() if not any(_belongs(k, p) for p in local)}
+        except (OSError, ValueError) as exc:
+            error = ParameterError("restart", f"the checkpoint's rank files are not readable ({exc})", str(folder))
+    shared, error = comm.bcast((shared, error), root=0)
+    if error is not None:
+        raise error
+    own = None
+    if ranks == comm.size:
+        try:
+            own = _read(folder / f"rank{comm.rank:05d}.npz")
+        except (OSError, ValueError):
+            own = None
+    mine = own is not None and all(
+        part.owns_state({k[len(_prefix(name)):]: v for k, v in own.items() if _belongs(k, _prefix(name))})
+        for name, part in system._named_parts() if hasattr(part, "rank_state"))
+    if comm.allreduce(mine, op=_land()):  # the same ranks and partition: each rank reads its own file
+        own.update(shared)
+        system.restore_state(own, whole=False)
+        return
+    gathered, error = None, None  # another partition or rank count: rank 0 assembles the gathered state
+    if comm.rank == 0:
+        try:
+            parts = [_read(folder / f"rank{r:05d}.npz") for r in range(ranks)]
+            gathered = dict(shared)
+            for prefix in local:
+                order = np.argsort(np.concatenate([p[prefix + "ids"] for p in parts]), kind="stable")
+                for key in [k for k in parts[0] if _belongs(k, prefix)]:
+                    gathered[key] = np.concatenate([p[key] for p in parts])[order]
+        except (OSError, ValueError, KeyError) as exc:
+            error = ParameterError("restart", f"the checkpoint's rank files are incomplete ({exc})", str(folder))
+    gathered, error = comm.bcast((gathered, error), root=0)
+    if error is not None:
+        raise error
+    system.restore_state(gathered)
+
+
+def _land():
+    from mpi4py import MPI
+
+    return MPI.LAND
