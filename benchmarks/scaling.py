@@ -2,13 +2,15 @@
 
 The problem is the 3-D radial test (a neo-Hookean ball of radius 0.3, expanded 1e-4, relaxing
 by drag through the periodic Stokes fluid of the unit cube), stepped with forward Euler at a fixed
-Δt.  One *case* is one ``mpirun`` of this script with a grid size, a network mesh size, a grid
+Δt (a quarter of the explicit limit).  One *case* is one ``mpirun`` of this script with a grid size, a network mesh size, a grid
 layout and a rank count; it reports, per step, the median over ``--steps`` timed steps (after
 ``--warmup`` untimed ones) of the wall time and of each phase (force, spread, Stokes, interpolate,
 update, and the part of spread + interpolate spent moving points and ghost planes between
 ranks), each the largest over the ranks (the slowest rank sets the pace); and the peak resident
 memory of every rank (its high-water mark) and the same mark before the fluid was built
-(interpreter, dolfinx, mesh and network), so that their difference is what the grid costs.
+(interpreter, dolfinx, mesh and network), so that their difference is what the grid costs (the
+high-water mark is reset there, ``/proc/self/clear_refs``, so that the mesh's construction, which
+may need more memory than the run, does not hide the grid's cost).
 
 Without ``--case`` the script is the driver: it runs the cases of a study with ``mpirun``,
 compares them and writes a table, JSON and a PNG:
@@ -49,7 +51,22 @@ PHASES = ("force", "spread", "stokes", "interpolate", "update", "exchange")
 
 
 def peak_mb():
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+    """The process's resident high-water mark (MB): since the last :func:`reset_peak`, where Linux allows it."""
+    try:
+        with open("/proc/self/status") as fh:
+            return int(fh.read().split("VmHWM:")[1].split()[0]) / 1024.0
+    except (OSError, IndexError, ValueError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def reset_peak():
+    """Start a new high-water mark at the current resident size (Linux >= 4.0: ``clear_refs`` 5); False if not."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
 
 
 def run_case(args):
@@ -67,6 +84,8 @@ def run_case(args):
     net.set_displacement(lambda s: 1e-4 * (s - 0.5))
     force = elastic_force("neo-hookean", net, mu_E=0.05, lambda_E=0.05)
     comm.barrier()
+    total_peak = peak_mb()  # the mesh's construction may have been the largest so far
+    reset = reset_peak()    # so the grid's cost is measured from here, not hidden below that peak
     before_grid = peak_mb()
     fluid = FluidCoupling.build(N, mu=1.0, dim=3, comm=comm, layout=args.grid)
     system = PoroelasticSystem(net, [force], xi=1.0, fluid=fluid)
@@ -90,7 +109,8 @@ def run_case(args):
     slab = fluid.local_slice
     share = 3 * np.prod([s.stop - s.start for s in slab]) * 8 / 2**20  # one vector field on this rank's part
     ghost = 3 * (fluid.transfer.ghost if args.grid == "distributed" else 0) * N * N * 8 / 2**20
-    rows = comm.gather({"rank": comm.rank, "peak_mb": peak_mb(), "before_grid_mb": before_grid,
+    rows = comm.gather({"rank": comm.rank, "peak_mb": max(peak_mb(), total_peak), "peak_since_grid_mb": peak_mb(),
+                        "before_grid_mb": before_grid, "peak_was_reset": reset,
                         "x_planes": slab[0].stop - slab[0].start, "vector_field_mb": share, "ghost_mb": ghost}, root=0)
     if comm.rank != 0:
         return None
@@ -102,7 +122,9 @@ def run_case(args):
 def launch_case(args, N, mesh_h, grid, ranks):
     cmd = shlex.split(args.mpirun) + ["-n", str(ranks), sys.executable, str(Path(__file__).resolve()), "--case",
                                       "--N", str(N), "--grid", grid, "--steps", str(args.steps),
-                                      "--warmup", str(args.warmup), "--dt", repr(args.dt)]
+                                      "--warmup", str(args.warmup)]
+    if args.dt is not None:
+        cmd += ["--dt", repr(args.dt)]
     if mesh_h:
         cmd += ["--mesh-h", repr(mesh_h)]
     # os.environ, not the process's C environment: MPI (imported here) adds its own variables to the latter,
@@ -143,14 +165,14 @@ def table(rows, study):
             base[key] = (m["step"], r["ranks"])
         t1, k1 = base[key]
         ratio = t1 / m["step"]  # strong: speed-up; weak: efficiency (1 = perfect)
-        grid_mb = max(p["peak_mb"] - p["before_grid_mb"] for p in r["per_rank"])
+        grid_mb = max(p["peak_since_grid_mb"] - p["before_grid_mb"] for p in r["per_rank"])
         share = max(p["vector_field_mb"] for p in r["per_rank"])
         lines.append(f"{r['N']:>4} {r['grid']:>11} {r['ranks']:>5} {r['nodes']:>7} {1e3 * m['step']:9.2f} "
                      f"{ratio:8.2f} " + " ".join(f"{1e3 * m[p]:11.2f}" for p in PHASES)
                      + f" {grid_mb:12.0f} {share:9.0f}")
     head = "speed-up = t(first rank count)/t" if study != "weak" else "weak efficiency = t(first rank count)/t"
-    return "\n".join(lines) + f"\n({head}; phases in ms per step, the largest over the ranks; grid MB = peak RSS − " \
-                              "RSS before the fluid was built, the largest over the ranks; share = one vector field " \
+    return "\n".join(lines) + f"\n({head}; phases in ms per step, the largest over the ranks; grid MB = peak RSS after the " \
+                              "fluid was built − RSS before, the largest over the ranks; share = one vector field " \
                               "on the rank's part of the grid)"
 
 
@@ -191,7 +213,9 @@ def main(argv=None):
     parser.add_argument("--grid", choices=GRID_LAYOUTS, default="distributed", help=argparse_hidden())
     parser.add_argument("--steps", type=int, default=10, help="timed steps per case")
     parser.add_argument("--warmup", type=int, default=2, help="untimed steps first (compilation, FFT plans)")
-    parser.add_argument("--dt", type=float, default=1e-3)
+    parser.add_argument("--dt", type=float, default=None,
+                        help="time step (default 2.5e-4 (16 h)², h the network's edge: a quarter of the explicit "
+                             "limit, which falls as h²)")
     parser.add_argument("--mpirun", default="mpirun", help="the MPI launcher and its options")
     parser.add_argument("--case", action="store_true", help=argparse_hidden())
     parser.add_argument("--quick", action="store_true", help="a 16³ strong study (seconds)")
@@ -202,8 +226,11 @@ def main(argv=None):
     check(all(1 <= k <= 1024 for k in args.ranks), "ranks", "must be in 1..1024", args.ranks)
     check(1 <= args.steps <= 10000 and 0 <= args.warmup <= 100, "steps", "steps in 1..10000, warmup in 0..100",
           (args.steps, args.warmup))
-    check(0 < args.dt <= 0.01, "dt", "must be in (0, 0.01] (forward Euler on the radial ball)", args.dt)
+    check(args.dt is None or 0 < args.dt <= 0.01, "dt", "must be in (0, 0.01] (forward Euler on the radial ball)",
+          args.dt)
     if args.case:
+        if args.dt is None:
+            args.dt = 2.5e-4 * (16 * (args.mesh_h or 1.0 / args.N)) ** 2
         row = run_case(args)
         if row is not None:
             print(json.dumps(row), flush=True)

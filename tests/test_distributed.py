@@ -113,7 +113,7 @@ def test_scaling_benchmark_quick(tmp_path):
                                                         ("distributed", 2)]
     for x in rows:
         assert x["state"] == "ok" and len(x["per_rank"]) == x["ranks"]
-        assert all(p["peak_mb"] >= p["before_grid_mb"] > 0 for p in x["per_rank"])
+        assert all(p["peak_since_grid_mb"] >= p["before_grid_mb"] > 0 for p in x["per_rank"])
         assert abs(x["max_displacement"] - rows[0]["max_displacement"]) <= 1e-10 * rows[0]["max_displacement"]
     two = rows[3]
     assert [p["x_planes"] for p in two["per_rank"]] == [8, 8] and two["median_s"]["exchange"] > 0
