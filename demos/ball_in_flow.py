@@ -67,7 +67,7 @@ def shear_force(fluid, U0, mu):
     return f
 
 
-def build(model, N, U0, comm, grid="replicated"):
+def build(model, N, U0, comm, grid="auto"):
     net = Network(meshes.ball(comm, R=R, center=tuple(CENTER), h=1.0 / N))
     force = HyperelasticForce(net, contracting_neo_hookean(MU_E, LAMBDA_E, g=1.0))
     fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm, layout=grid)

@@ -66,7 +66,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
           progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0,
-          grid="replicated"):
+          grid="auto"):
     problem = problem or RadialProblem()
     dim = problem.dim
     top = MAX_N if dim == 2 else MAX_N_3D
@@ -232,7 +232,7 @@ def main(argv=None):
     times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
     steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
-        f"FFT {sim.system.fluid.stokes.backend}, {args.grid} grid, {comm.size} rank(s)")
+        f"FFT {sim.system.fluid.stokes.backend}, {sim.system.fluid.layout} grid, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
     say(f"{integrator_label(sim)}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")

@@ -222,10 +222,10 @@ def add_integrator_argument(parser):
 def add_grid_argument(parser):
     from .system import GRID_LAYOUTS
 
-    parser.add_argument("--grid", choices=GRID_LAYOUTS, default="replicated",
-                        help="where the fluid grid lives under MPI: every rank holds all of it (replicated, the "
-                             "faster on one machine) or one x-slab (distributed: mpi4py-fft, for grids too large "
-                             "for one rank)")
+    parser.add_argument("--grid", choices=("auto",) + GRID_LAYOUTS, default="auto",
+                        help="where the fluid grid lives under MPI: every rank holds all of it (replicated) or one "
+                             "x-slab (distributed: mpi4py-fft, for grids too large for one rank); auto (default): "
+                             "distributed for 3-D grids above 128^3 on several ranks, where it was measured faster")
 
 
 def scene_changes(args):

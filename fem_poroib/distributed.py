@@ -105,8 +105,8 @@ class DistributedStokes:
 
     def __init__(self, grid, mu, comm):
         if not available():
-            raise ParameterError("fft", "the distributed solver needs mpi4py-fft (Debian: python3-mpi4py-fft)",
-                                 "distributed")
+            raise ParameterError("grid", "the distributed grid needs mpi4py-fft (Debian: python3-mpi4py-fft); "
+                                 "use the replicated grid", "distributed")
         from mpi4py_fft import PFFT, newDistArray
 
         check(np.isfinite(mu) and mu > 0, "mu", "fluid viscosity must be > 0", mu)

@@ -74,7 +74,7 @@ class FluidSpec:
     L: float
     mu: float
     kernel: str = "peskin4"
-    layout: str = "replicated"  # or "distributed": each rank holds one x-slab of the grid
+    layout: str = "auto"  # "replicated", "distributed" (each rank holds one x-slab), or auto (FluidCoupling.build)
 
     def __post_init__(self):
         check(is_integer(self.N) and 8 <= self.N <= 4096 and self.N % 2 == 0, "fluid.N",
@@ -86,7 +86,8 @@ class FluidSpec:
         check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
         from .system import GRID_LAYOUTS
 
-        check(self.layout in GRID_LAYOUTS, "fluid.layout", f"must be one of {', '.join(GRID_LAYOUTS)}", self.layout)
+        check(self.layout in ("auto",) + GRID_LAYOUTS, "fluid.layout", f"must be one of auto, {', '.join(GRID_LAYOUTS)}",
+              self.layout)
 
 
 @dataclass(frozen=True)

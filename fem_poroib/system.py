@@ -51,7 +51,27 @@ __all__ = ["Body", "Clock", "FluidCoupling", "GRID_LAYOUTS", "ImmersedSystem", "
 PHASES = ("force", "spread", "stokes", "interpolate", "update")
 
 
-GRID_LAYOUTS = ("replicated", "distributed")
+GRID_LAYOUTS = ("replicated", "distributed")  # what a FluidCoupling is; "auto" chooses between them (below)
+# "auto": the distributed grid for 3-D grids of more than 128³ points on more than one rank, where it was
+# measured faster (benchmarks/scaling.py on 2 ranks: 162³ 648 against 801 ms per step, 256³ 1192 against
+# 1498; at 128³ they tie, 308 against 315, and on one rank the replicated one is faster at 128³)
+AUTO_DISTRIBUTED_POINTS = 128 ** 3
+
+
+def choose_layout(layout, N, dim, comm, fft="auto"):
+    """The layout ``auto`` stands for (see AUTO_DISTRIBUTED_POINTS); any other value is returned as given.
+
+    Never the distributed grid when an FFT library was asked for (that is the replicated solver's
+    choice) or when the slabs would be thinner than the 4-point kernel's ghost layer.
+    """
+    if layout != "auto":
+        return layout
+    from .distributed import available
+
+    size = 1 if comm is None else comm.size
+    big = dim == 3 and N ** dim > AUTO_DISTRIBUTED_POINTS
+    ok = size > 1 and big and fft == "auto" and N // size >= 3 and available()
+    return "distributed" if ok else "replicated"
 
 
 @dataclass
@@ -59,8 +79,10 @@ class FluidCoupling:
     """The Eulerian half of the system: a periodic grid, a Stokes solver and a delta-kernel transfer.
 
     ``layout`` says where the grid lives: ``"replicated"`` (every rank holds all of it; the ranks'
-    spread grids are summed; the default, and the faster on one machine) or ``"distributed"``
-    (each rank holds one x-slab: :mod:`fem_poroib.distributed`).  Eulerian fields (``body_force``,
+    spread grids are summed) or ``"distributed"`` (each rank holds one x-slab:
+    :mod:`fem_poroib.distributed`); ``build(layout="auto")``, the default, takes the replicated
+    grid except for 3-D grids above 128³ points on several ranks, where the distributed one was
+    measured faster.  Eulerian fields (``body_force``,
     ``ImmersedSystem.u_grid``, the pressure) are then this rank's part: ``local_slice`` says which.
     """
 
@@ -71,12 +93,13 @@ class FluidCoupling:
     layout: str = "replicated"
 
     @classmethod
-    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto", layout="replicated"):
+    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto", layout="auto"):
         from .fluid import PeriodicGrid, StokesFFT
         from .transfer import Transfer
 
-        check(layout in GRID_LAYOUTS, "grid", f"must be one of {', '.join(GRID_LAYOUTS)}", layout)
+        check(layout in ("auto",) + GRID_LAYOUTS, "grid", f"must be one of auto, {', '.join(GRID_LAYOUTS)}", layout)
         grid = PeriodicGrid(N=N, dim=dim, L=L)
+        layout = choose_layout(layout, N, dim, comm, fft)
         if layout == "distributed":
             from .distributed import DistributedStokes, SlabTransfer
 

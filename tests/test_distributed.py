@@ -213,3 +213,19 @@ def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_
     assert fresh.step_count == 3 and np.array_equal(fresh.system.network.q_owned, q3)
     fresh.checkpoint(ck)  # the next checkpoint removes the orphaned step folder
     assert sorted(p.name for p in ck.iterdir()) == ["manifest.npz", "step000000000003"]
+
+
+def test_auto_layout_takes_the_distributed_grid_only_where_it_was_measured_faster():
+    from types import SimpleNamespace
+
+    from fem_poroib.system import choose_layout
+
+    two, eight = SimpleNamespace(size=2), SimpleNamespace(size=8)
+    assert choose_layout("auto", 256, 3, two) == "distributed"  # 1192 against 1498 ms per step (scaling.py)
+    assert choose_layout("auto", 162, 3, two) == "distributed"
+    assert choose_layout("auto", 128, 3, two) == "replicated"   # a tie at 128³, and one rank:
+    assert choose_layout("auto", 256, 3, None) == "replicated"
+    assert choose_layout("auto", 4096, 2, two) == "replicated"  # 2-D: not measured
+    assert choose_layout("auto", 256, 3, two, fft="scipy") == "replicated"
+    assert choose_layout("auto", 16, 3, eight) == "replicated"
+    assert choose_layout("distributed", 16, 3, None) == "distributed"
