@@ -19,7 +19,6 @@ count and the partition are those of the run that wrote it (the partition is rep
 gathered state from all files and the usual input-ordered restore follows.
 """
 
-import os
 import shutil
 from pathlib import Path
 
@@ -75,8 +74,8 @@ def save(system, path, scalars):
         for old in folder.glob("step*"):
             if old.name != step and old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)
-        for tmp in folder.glob(".*.tmp"):  # a temporary left by a rank killed while writing
-            os.unlink(tmp)
+        for tmp in folder.rglob(".*.tmp"):  # temporaries of an earlier run killed while writing (every rank is done)
+            tmp.unlink(missing_ok=True)
     comm.barrier()
     return path
 
