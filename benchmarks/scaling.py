@@ -2,8 +2,8 @@
 
 The problem is the 3-D radial test (a neo-Hookean ball of radius 0.3, expanded 1e-4, relaxing
 by drag through the periodic Stokes fluid of the unit cube), stepped with forward Euler at a fixed
-Δt (a quarter of the explicit limit).  One *case* is one ``mpirun`` of this script with a grid size, a network mesh size, a grid
-layout and a rank count; it reports, per step, the median over ``--steps`` timed steps (after
+Δt (a quarter of the explicit limit).  One *case* is one ``mpirun`` of this script with a grid
+size, a network mesh size, a grid layout and a rank count; it reports, per step, the median over ``--steps`` timed steps (after
 ``--warmup`` untimed ones) of the wall time and of each phase (force, spread, Stokes, interpolate,
 update, and the part of spread + interpolate spent moving points and ghost planes between
 ranks), each the largest over the ranks (the slowest rank sets the pace); and the peak resident
@@ -17,7 +17,7 @@ compares them and writes a table, JSON and a PNG:
 
 * ``--study strong``: one N (``--N``), ranks ``--ranks`` (default 1 2), both layouts.
 * ``--study weak``: N³/ranks held fixed: N = N₁·k^(1/3) rounded to an even integer on k ranks
-  (128 → 160 on 2 ranks: 1.95× the points), the network's mesh size scaled with the grid.
+  (128 → 162 on 2 ranks: 2.03× the points), the network's mesh size scaled with the grid.
 
 The memory of a 256³ case is the strong study at N = 256 with a few steps (the network's mesh
 coarser than the grid, 1/64, so that the grid dominates): each rank's grid memory against its
