@@ -16,10 +16,14 @@
 # * `immersed`: the classical immersed boundary, dX/dt = S*u: the ball moves with an
 #   incompressible fluid, so it cannot change its volume, whatever its rest state wants.
 #
+# `--shape ellipsoid` puts a prolate ellipsoid of semi-axes (0.25, 0.16, 0.16), its long axis
+# along the flow, in place of the ball (about the same volume): a shape that tumbles in shear
+# rather than spinning in place.
+#
 # Measured every `--sample`: the network's volume (Σ of its tetrahedra), the mean speed of
 # the network relative to the fluid at its nodes, and its mean angular velocity about z
-# (a rigid sphere in simple shear turns at γ̇/2).  Written: `out/ball/ball_M.json`, a figure
-# `ball_M.png`, and with `--output DIR` ParaView files (network XDMF, fluid VTK).
+# (a rigid sphere in simple shear turns at γ̇/2).  Written: `out/ball/S_M.json` (S the shape, M the model), a figure
+# `S_M.png`, and with `--output DIR` ParaView files (network XDMF, fluid VTK).
 #
 #     python3 demos/ball_in_flow.py --model poroelastic
 #     mpirun -n 2 python3 demos/ball_in_flow.py --model immersed --N 32
@@ -48,6 +52,8 @@ MU, XI = 1.0, 1.0
 MU_E = LAMBDA_E = 0.05
 G_END, T_CONTRACT = 0.8, 0.2
 MODELS = ("poroelastic", "immersed")
+SHAPES = ("ball", "ellipsoid")
+SEMI_AXES = (0.25, 0.16, 0.16)
 # -
 
 # ## The scene
@@ -67,8 +73,14 @@ def shear_force(fluid, U0, mu):
     return f
 
 
-def build(model, N, U0, comm, grid="auto"):
-    net = Network(meshes.ball(comm, R=R, center=tuple(CENTER), h=1.0 / N))
+def network_mesh(shape, N, comm):
+    if shape == "ellipsoid":
+        return meshes.ellipsoid(comm, SEMI_AXES, center=tuple(CENTER), h=1.0 / N)
+    return meshes.ball(comm, R=R, center=tuple(CENTER), h=1.0 / N)
+
+
+def build(model, N, U0, comm, grid="auto", shape="ball"):
+    net = Network(network_mesh(shape, N, comm))
     force = HyperelasticForce(net, contracting_neo_hookean(MU_E, LAMBDA_E, g=1.0))
     fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm, layout=grid)
     fluid.body_force = shear_force(fluid, U0, MU)
@@ -112,6 +124,8 @@ def main(argv=None):
     quiet_logging()
     parser = ArgumentParser(prog="ball_in_flow.py", description="a contracting poroelastic ball in a shear flow (3-D)")
     parser.add_argument("--model", choices=MODELS, default="poroelastic")
+    parser.add_argument("--shape", choices=SHAPES, default="ball",
+                        help=f"ball (R = {R}) or ellipsoid (semi-axes {SEMI_AXES}, long axis along the flow)")
     parser.add_argument("--N", type=int, default=32, help="grid points per direction (even, 16..96)")
     parser.add_argument("--t-end", dest="t_end", type=float, default=1.0)
     parser.add_argument("--U0", type=float, default=0.5, help="amplitude of the shear flow (its rate is 2π U0)")
@@ -134,14 +148,14 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     say = printer(comm)
     out = check_outputs(args, comm)
-    system, net, force = build(args.model, args.N, args.U0, comm, args.grid)
+    system, net, force = build(args.model, args.N, args.U0, comm, args.grid, args.shape)
     options = dict(integrator=args.integrator or "explicit-euler", progress_every=args.progress, check_every=10,
-                   failure_path=str(out / f"ball_{args.model}.last_good.npz"))
+                   failure_path=str(out / f"{args.shape}_{args.model}.last_good.npz"))
     sim = Simulation(system, dt=dt, **options)
     if dt is None and sim.dt > args.sample / 2:  # the immersed ball is slow to relax: let the flow set the step
         sim = Simulation(system, dt=args.sample / 2, **options)
     sim.t_end = args.t_end
-    say(f"ball in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
+    say(f"{args.shape} in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
         f"{2 * math.pi * args.U0:.3g}; {integrator_label(sim)}, dt = {sim.dt:.3g}")
     writers = None
     if args.output:
@@ -171,7 +185,7 @@ def main(argv=None):
         writers[0].close()
     last = rows[-1]
     gamma = 2 * math.pi * args.U0
-    summary = {"model": args.model, "N": args.N, "nodes": net.n_global, "U0": args.U0, "shear_rate": gamma,
+    summary = {"model": args.model, "shape": args.shape, "N": args.N, "nodes": net.n_global, "U0": args.U0, "shear_rate": gamma,
                "g_end": G_END, "rest_volume_ratio": G_END**3, "volume_ratio_end": last["volume_ratio"],
                "min_volume_ratio": min(r["volume_ratio"] for r in rows),
                "angular_velocity_z_end": last["angular_velocity_z"],
@@ -183,9 +197,9 @@ def main(argv=None):
         f"(rest state {100 * G_END**3:.0f}%), angular velocity {last['angular_velocity_z']:.3g} "
         f"(γ̇/2 = {gamma / 2:.3g}), mean |network − fluid| speed {summary['mean_relative_speed']:.3g}")
     if comm.rank == 0:
-        save_summary(args, out, f"ball_{args.model}", summary)
-        plot(summary, out / f"ball_{args.model}.png")
-        print(f"wrote {out}/ball_{args.model}.json and .png")
+        save_summary(args, out, f"{args.shape}_{args.model}", summary)
+        plot(summary, out / f"{args.shape}_{args.model}.png")
+        print(f"wrote {out}/{args.shape}_{args.model}.json and .png")
     return 0
 
 

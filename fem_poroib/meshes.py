@@ -30,7 +30,7 @@ from mpi4py import MPI
 from . import compat
 from .errors import ParameterError, check, is_integer, is_real
 
-__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "load", "check_mesh", "signed_volumes"]
+__all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "ellipsoid", "load", "check_mesh", "signed_volumes"]
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
 
@@ -222,6 +222,17 @@ def ball(comm=MPI.COMM_WORLD, R=0.3, center=(0.5, 0.5, 0.5), h=1 / 16):
     _check_size(4.19 * R**3, h, 3)
     params = {"R": R, "xc": center[0], "yc": center[1], "zc": center[2], "h": h}
     return from_geo(comm, geo_path("ball"), params, gdim=3)
+
+
+def ellipsoid(comm=MPI.COMM_WORLD, semi_axes=(0.3, 0.2, 0.15), center=(0.5, 0.5, 0.5), h=1 / 16):
+    """An ellipsoid network with ``semi_axes`` (a, b, c) along x, y, z, target edge length ``h``."""
+    check(len(semi_axes) == 3 and all(math.isfinite(v) and v > 0 for v in semi_axes), "semi-axes",
+          "three finite semi-axes > 0", semi_axes)
+    a, b, c = (float(v) for v in semi_axes)
+    check(h > 0 and h < min(a, b, c), "h", f"mesh edge length must be in (0, smallest semi-axis {min(a, b, c)})", h)
+    _check_size(4.19 * a * b * c, h, 3)
+    params = {"a": a, "b": b, "c": c, "xc": center[0], "yc": center[1], "zc": center[2], "h": h}
+    return from_geo(comm, geo_path("ellipsoid"), params, gdim=3)
 
 
 _CELL_TYPE = {2: "triangle", 3: "tetra"}

@@ -43,3 +43,13 @@ def test_bad_input_is_one_line(tmp_path):
     for args, name in ((["--N", "15"], "N"), (["--U0", "-1"], "U0"), (["--dt", "0"], "dt"), (["--model", "x"], "--model")):
         r = launch([DEMO, *args, "--out", str(tmp_path)])
         assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+
+
+def test_ellipsoid_in_flow_contracts_and_names_its_files(tmp_path):
+    path = tmp_path / "e.json"
+    r = launch([DEMO, "--shape", "ellipsoid", "--N", "16", "--t-end", "0.1", "--out", str(tmp_path), "--json", str(path),
+                "--progress", "0"])
+    assert r.returncode == 0, r.stderr
+    s = json.loads(path.read_text())
+    assert s["shape"] == "ellipsoid" and s["volume_ratio_end"] < 0.95  # contracting towards g³ = 51%
+    assert (tmp_path / "ellipsoid_poroelastic.png").exists()

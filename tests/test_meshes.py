@@ -91,3 +91,19 @@ def test_jiggled_mesh_is_bad_but_valid():
     a, b = Network(msh), Network(bad)
     assert a.n_global == b.n_global and abs(a.reference_volume - b.reference_volume) < 1e-12  # boundary kept
     assert b.min_jacobian() > 0
+
+
+def test_ellipsoid_has_its_semi_axes_and_volume():
+    """meshes/ellipsoid.geo: the unit sphere dilated by (a, b, c); measured volume 0.7% below 4πabc/3 at h = 0.03."""
+    import math
+
+    from mpi4py import MPI
+
+    from fem_poroib import meshes
+    from fem_poroib.structures import Network
+
+    net = Network(meshes.ellipsoid(MPI.COMM_WORLD, (0.3, 0.2, 0.15), center=(0.5, 0.5, 0.5), h=0.03))
+    half = (net.s.max(axis=0) - net.s.min(axis=0)) / 2
+    assert abs(half - [0.3, 0.2, 0.15]).max() < 0.005
+    exact = 4 * math.pi * 0.3 * 0.2 * 0.15 / 3
+    assert 0.98 * exact < net.reference_volume < exact and net.min_jacobian() > 0.999
