@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .io import save_npz_atomic
+from .system import state_prefix
 
 __all__ = ["save", "load"]
 
@@ -34,10 +35,6 @@ MANIFEST = "manifest.npz"
 
 def per_rank(path):
     return str(path).endswith(".ckpt")
-
-
-def _prefix(name):
-    return "" if name == "network" else f"{name}__"
 
 
 def save(system, path, scalars):
@@ -52,8 +49,8 @@ def save(system, path, scalars):
     folder = Path(path)
     step = f"step{int(scalars['steps']):012d}"
     own, local = {}, []
-    for name, part in system._named_parts():
-        prefix = _prefix(name)
+    for name, part in system.named_parts():
+        prefix = state_prefix(name)
         if hasattr(part, "rank_state"):  # owned nodes, sorted by input id
             own.update({prefix + k: v for k, v in part.rank_state().items()})
             local.append(prefix)
@@ -134,8 +131,8 @@ def _restore_per_rank(system, folder, ranks, local):
         except (OSError, ValueError):
             own = None
     mine = own is not None and all(
-        part.owns_state({k[len(_prefix(name)):]: v for k, v in own.items() if _belongs(k, _prefix(name))})
-        for name, part in system._named_parts() if hasattr(part, "rank_state"))
+        part.owns_state({k[len(state_prefix(name)):]: v for k, v in own.items() if _belongs(k, state_prefix(name))})
+        for name, part in system.named_parts() if hasattr(part, "rank_state"))
     if comm.allreduce(mine, op=_land()):  # the same ranks and partition: each rank reads its own file
         own.update(shared)
         system.restore_state(own, whole=False)

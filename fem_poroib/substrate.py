@@ -183,7 +183,7 @@ class Adhesions:
         return {"X": self.X[order], "ids": ids[order]}
 
     def owns_state(self, data):
-        return "ids" in data and np.array_equal(data["ids"], np.sort(self.network.global_ids))
+        return self.network.owns_state(data)  # the same nodes, keyed by the same input ids
 
     def restore_state(self, data, name=None, whole=True):
         n = self.network.n_global if whole else self.X.shape[0]

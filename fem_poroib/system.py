@@ -143,6 +143,12 @@ class Body:
         self.name = self.name or getattr(self.structure, "name", None) or "network"
 
 
+def state_prefix(name):
+    """The prefix of a part's arrays in a checkpoint: none for a body called "network" (the demos'
+    ``--save`` keys), ``name__`` for any other."""
+    return "" if name == "network" else f"{name}__"
+
+
 class ImmersedSystem:
     """Bodies + force terms (+ fluid): evaluates every body's velocity at the current state.
 
@@ -354,7 +360,7 @@ class ImmersedSystem:
             if lost:
                 self.fluid.transfer.lost = False
                 return "a structure's points left the grid (NaN/Inf or beyond 1e12 box lengths)"
-        for name, part in self._named_parts():
+        for name, part in self.named_parts():
             problem = part.state_check()
             if problem is not None:
                 return problem if name in problem else f"{name}: {problem}"
@@ -367,11 +373,11 @@ class ImmersedSystem:
         ``dA``, ``ids``); any other body's arrays are prefixed with its name and ``__``.
         """
         state = {}
-        for name, part in self._named_parts():
+        for name, part in self.named_parts():
             gathered = part.gather_state()
             if gathered is None:
                 continue
-            prefix = "" if name == "network" else f"{name}__"
+            prefix = state_prefix(name)
             state.update({prefix + k: v for k, v in gathered.items()})
         return state if self.comm.rank == 0 else None
 
@@ -380,12 +386,13 @@ class ImmersedSystem:
 
         With ``whole=False`` the distributed parts hold only this rank's nodes (a per-rank checkpoint).
         """
-        for name, part in self._named_parts():
-            prefix = "" if name == "network" else f"{name}__"
+        for name, part in self.named_parts():
+            prefix = state_prefix(name)
             part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
                                whole=whole)
 
-    def _named_parts(self):
+    def named_parts(self):
+        """(name, structure or exact part) of everything that carries state, bodies first."""
         return [(b.name, b.structure) for b in self.bodies] + [(e.name, e) for e in self.exact]
 
     # --- stability ------------------------------------------------------------------------
