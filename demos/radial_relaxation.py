@@ -31,8 +31,8 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_writable, integrator_label, parse_dt, printer,
-                            quiet_logging, run_main)
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable, integrator_label,
+                            parse_dt, printer, quiet_logging, run_main)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
@@ -207,13 +207,11 @@ def main(argv=None):
     stem = args.save[:-4] if args.save else "radial_relaxation"
     failure_path = stem + ".last_good.npz"
     checkpoint = args.checkpoint or stem + ".checkpoint.npz"
-    check(checkpoint.endswith((".npz", ".ckpt")), "checkpoint",
-          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", checkpoint)
+    check_checkpoint(checkpoint, comm)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     check(math.isfinite(args.progress) and args.progress >= 0, "progress", "must be a finite number of seconds >= 0",
           args.progress)
-    check_writable(checkpoint, "checkpoint", comm, folder=checkpoint.endswith(".ckpt"))
     t_setup = time.perf_counter()
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,

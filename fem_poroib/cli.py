@@ -219,6 +219,15 @@ def add_integrator_argument(parser):
                         help="time integrator (default: the scene's time.integrator)")
 
 
+def check_checkpoint(path, comm=None):
+    """Refuse, before a run starts, a checkpoint name of neither layout or a place that cannot be written."""
+    from .checkpoint import per_rank
+
+    check(path.endswith((".npz", ".ckpt")), "checkpoint",
+          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", path)
+    check_writable(path, "checkpoint", comm, folder=per_rank(path))
+
+
 def add_grid_argument(parser):
     from .system import GRID_LAYOUTS
 
@@ -284,9 +293,7 @@ def _run(args):
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     checkpoint = args.checkpoint or str(Path(args.scene).with_suffix(".checkpoint.npz"))
-    check(checkpoint.endswith((".npz", ".ckpt")), "checkpoint",
-          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", checkpoint)
-    check_writable(checkpoint, "checkpoint", comm, folder=checkpoint.endswith(".ckpt"))
+    check_checkpoint(checkpoint, comm)
     built = build(scene, comm)
     say = printer(comm)
     for line in describe(built):

@@ -40,7 +40,8 @@ def test_immersed_ball_keeps_its_volume_and_both_turn_with_the_flow(runs):
 
 
 def test_bad_input_is_one_line(tmp_path):
-    for args, name in ((["--N", "15"], "N"), (["--U0", "-1"], "U0"), (["--dt", "0"], "dt"), (["--model", "x"], "--model")):
+    for args, name in ((["--N", "15"], "N"), (["--U0", "-1"], "U0"), (["--dt", "0"], "dt"), (["--model", "x"], "--model"),
+                       (["--shape", "cube"], "--shape"), (["--grid", "slabs"], "--grid")):
         r = launch([DEMO, *args, "--out", str(tmp_path)])
         assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 

@@ -88,6 +88,8 @@ def test_serial_and_parallel_runs_agree(tmp_path):
         (["--integrator", "rkc2"], "dt"),
         (["--adapt-every", "-1"], "adapt-every"),
         (["--dt", "abc"], "dt"),
+        (["--grid", "slabs"], "--grid"),
+        (["--checkpoint", "run.h5"], "checkpoint"),
     ],
 )
 def test_bad_input(args, name):
