@@ -178,8 +178,9 @@ class SlabTransfer:
     its slab (d, n_x, N, ..) of the force density and :meth:`interpolate` takes its slab of u.  All
     three are collective.  The slab :meth:`spread` returns is a view of the padded work array,
     valid until the next :meth:`spread` or :meth:`interpolate` (the array is shared, so that a rank
-    holds one padded slab, not two).  ``timers["exchange"]`` accumulates the time spent moving
-    points, values and ghost planes between ranks.
+    holds one padded slab, not two).  ``timers["exchange"]`` accumulates the time spent routing
+    points (the owner's stencil pass that finds each point's slab, the sort by destination) and
+    moving points, values and ghost planes between ranks.
     """
 
     def __init__(self, grid, stokes, kernel="peskin4"):
