@@ -44,7 +44,7 @@ def force(grid, slices):
 
 def main(argv=None):
     from fem_poroib.cli import ArgumentParser, printer
-    from fem_poroib.distributed import DistributedStokes
+    from fem_poroib.fluid.distributed import DistributedStokes
     from fem_poroib.fluid import PeriodicGrid, StokesFFT
     from fem_poroib.io import save_json_atomic
 

@@ -76,7 +76,8 @@ def run_case(args):
     from fem_poroib import meshes
     from fem_poroib.forces import elastic_force
     from fem_poroib.structures import Network
-    from fem_poroib.system import FluidCoupling, PoroelasticSystem
+    from fem_poroib.fluid import FluidCoupling
+    from fem_poroib.system import PoroelasticSystem
 
     comm = MPI.COMM_WORLD
     N = args.N
@@ -201,7 +202,7 @@ def main(argv=None):
     from fem_poroib.cli import ArgumentParser
     from fem_poroib.errors import check
     from fem_poroib.io import save_json_atomic
-    from fem_poroib.system import GRID_LAYOUTS
+    from fem_poroib.fluid import GRID_LAYOUTS
 
     parser = ArgumentParser(prog="scaling.py", description=__doc__.splitlines()[0])
     parser.add_argument("--study", choices=("strong", "weak"), default="strong")

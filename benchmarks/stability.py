@@ -41,10 +41,10 @@ from mpi4py import MPI  # noqa: E402
 from fem_poroib import meshes  # noqa: E402
 from fem_poroib.errors import InstabilityError  # noqa: E402
 from fem_poroib.forces import HyperelasticForce, neo_hookean  # noqa: E402
-from fem_poroib.implicit import SDIRK2, elastic_spectral_radius  # noqa: E402
-from fem_poroib.integrators import Simulation  # noqa: E402
+from fem_poroib.fluid import FluidCoupling  # noqa: E402
+from fem_poroib.stepping import SDIRK2, Simulation, elastic_spectral_radius, spectral_radius  # noqa: E402
 from fem_poroib.structures import Network  # noqa: E402
-from fem_poroib.system import FluidCoupling, PoroelasticSystem  # noqa: E402
+from fem_poroib.system import PoroelasticSystem  # noqa: E402
 
 CENTER = np.array([0.5, 0.5])
 R = 0.3
@@ -195,14 +195,14 @@ def study(case, comm):
     net = system.network
     reset(system, q0, 0.0 * noise)
     lam0 = elastic_spectral_radius(net, force, case["xi"])
-    rho0 = system.spectral_radius()
+    rho0 = spectral_radius(system)
     guess = 2.0 / lam0
     t_end = STEPS * guess
     # the state at the end of a stable run: the relaxed disk's stiffness
     reset(system, q0, 0.0 * noise)
     Simulation(system, dt=0.5 * guess, check_every=10).advance_to(t_end)
     lam1 = elastic_spectral_radius(net, force, case["xi"])
-    rho1 = system.spectral_radius()
+    rho1 = spectral_radius(system)
     predicted = 2.0 / max(lam0, lam1)
     predicted_system = 2.0 / max(rho0, rho1)
     E_ref = largest_energy(system, force, q0, noise, predicted / 4, t_end)

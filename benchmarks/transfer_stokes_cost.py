@@ -35,8 +35,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from fem_poroib.errors import ParameterError  # noqa: E402
 from fem_poroib.fluid import PeriodicGrid, StokesFFT, fftw_available  # noqa: E402
-from fem_poroib.kernels import KERNELS  # noqa: E402
-from fem_poroib.transfer import Transfer  # noqa: E402
+from fem_poroib.fluid.kernels import KERNELS  # noqa: E402
+from fem_poroib.fluid.transfer import Transfer  # noqa: E402
 
 import scipy.fft as sfft  # noqa: E402
 

@@ -68,9 +68,9 @@ def one(demo, N, integrator, dt, kernel, repeats):
     l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)
     row = {"N": N, "dt": sim.dt, "L2": l2, "Linf": linf, "wall_s": statistics.median(walls), "steps": sim.step_count,
            "runs": repeats, "kernel": kernel}
-    if hasattr(sim.integrator, "stats"):
+    if sim.integrator.implicit:
         row["newton"] = sim.integrator.stats()
-    if getattr(sim.integrator, "stages", None):
+    if sim.integrator.stages:
         row["stages"] = sim.integrator.stages
     return row
 
@@ -155,7 +155,7 @@ def write_csv(report, path):
 def main(argv=None):
     from fem_poroib.cli import ArgumentParser, printer, quiet_logging
     from fem_poroib.io import save_json_atomic
-    from fem_poroib.kernels import KERNELS
+    from fem_poroib.fluid.kernels import KERNELS
 
     quiet_logging()
     parser = ArgumentParser(prog="work_precision.py", description=__doc__.splitlines()[0])

@@ -37,14 +37,15 @@ from mpi4py import MPI
 
 from fem_poroib import meshes
 from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_integrator_argument, add_output_arguments, check_outputs,
-                            integrator_label, parse_dt, printer, quiet_logging, run_main, save_summary)
+                            parse_dt, printer, quiet_logging, run_main, save_summary)
 from fem_poroib.errors import check
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import Simulation
 from fem_poroib.io import save_figure_atomic
-from fem_poroib.output import GridVTK, NetworkXDMF
+from fem_poroib.io.paraview import GridVTK, NetworkXDMF
 from fem_poroib.structures import Network
-from fem_poroib.system import Body, FluidCoupling, ImmersedSystem
+from fem_poroib.system import Body, ImmersedSystem
+from fem_poroib.fluid import FluidCoupling
 
 CENTER = np.array([0.5, 0.5, 0.5])
 R = 0.2
@@ -150,13 +151,12 @@ def main(argv=None):
     out = check_outputs(args, comm)
     system, net, force = build(args.model, args.N, args.U0, comm, args.grid, args.shape)
     options = dict(integrator=args.integrator or "explicit-euler", progress_every=args.progress, check_every=10,
-                   failure_path=str(out / f"{args.shape}_{args.model}.last_good.npz"))
+                   failure_path=str(out / f"{args.shape}_{args.model}.last_good.npz"), t_end=args.t_end)
     sim = Simulation(system, dt=dt, **options)
     if dt is None and sim.dt > args.sample / 2:  # the immersed ball is slow to relax: let the flow set the step
         sim = Simulation(system, dt=args.sample / 2, **options)
-    sim.t_end = args.t_end
     say(f"{args.shape} in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
-        f"{2 * math.pi * args.U0:.3g}; {integrator_label(sim)}, dt = {sim.dt:.3g}")
+        f"{2 * math.pi * args.U0:.3g}; {sim.integrator.label()}, dt = {sim.dt:.3g}")
     writers = None
     if args.output:
         writers = (NetworkXDMF(net, args.output, "network", system=system),

@@ -29,10 +29,10 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, integrator_label, printer, quiet_logging, run_main, save_summary,
+                            check_outputs, printer, quiet_logging, run_main, save_summary,
                             scene_changes)
 from fem_poroib.errors import check
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import Simulation
 from fem_poroib.io import save_figure_atomic
 from fem_poroib.scene import build, load_scene
 
@@ -63,7 +63,7 @@ class Recorder:
         self.inside, self.outside = r < 0.5 * r0, r > 1.3 * r0
         self.r0 = r0
         self.front_sector = np.abs(self.membrane.theta) < math.pi / 4
-        from fem_poroib.transfer import Transfer
+        from fem_poroib.fluid.transfer import Transfer
 
         self.probe = Transfer(grid, system.fluid.transfer.kernel)
         self.probe.set_points(np.array([self.center + [PROBE, 0.0], self.center - [PROBE, 0.0]]))
@@ -113,7 +113,7 @@ class Recorder:
 # +
 class Outputs:
     def __init__(self, built, folder, comm):
-        from fem_poroib.output import CurveVTK, GridVTK, NetworkXDMF
+        from fem_poroib.io.paraview import CurveVTK, GridVTK, NetworkXDMF
         from fem_poroib.structures import Network
 
         system = built.system
@@ -203,11 +203,10 @@ def main(argv=None):
     out = check_outputs(args, comm)
     built = build(scene, comm)
     sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
-                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"), **scene.time.stepping())
-    sim.t_end = t_end
+                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"), t_end=t_end, **scene.time.stepping())
     names = ", ".join(f"{b.name} ({b.structure.n_owned if hasattr(b.structure, 'seg0') else b.structure.n_global})"
                       for b in built.system.bodies)
-    say(f"{scene.name}: {names}; {integrator_label(sim)}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
+    say(f"{scene.name}: {names}; {sim.integrator.label()}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
     recorder = Recorder(built)
     u, p = recorder.sample(0.0)
     recorder.snapshot(0.0, p)
@@ -232,7 +231,7 @@ def main(argv=None):
     summary = recorder.summary()
     summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
                    measured_wall_s=time.perf_counter() - wall0, integrator=sim.integrator.name,
-                   stages=getattr(sim.integrator, "stages", 1), ms_per_step=sim.ms_per_step())
+                   stages=sim.integrator.stages or 1, ms_per_step=sim.ms_per_step())
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"pressure jump {summary['pressure_jump_initial']:.4g} -> {summary['pressure_jump_final']:.4g} "
         f"({summary['pressure_jump_drop_percent']:.1f}% drop), pressure-drop peak at t = {summary['peak_delay_s']:.3g} s, "

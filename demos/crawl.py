@@ -36,10 +36,10 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, integrator_label, printer, quiet_logging, run_main, save_summary,
+                            check_outputs, printer, quiet_logging, run_main, save_summary,
                             scene_changes)
 from fem_poroib.errors import check
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import Simulation
 from fem_poroib.io import save_figure_atomic
 from fem_poroib.scene import build, load_scene
 
@@ -137,7 +137,7 @@ class Recorder:
 # +
 class Outputs:
     def __init__(self, built, folder, comm):
-        from fem_poroib.output import CurveVTK, GridVTK, NetworkXDMF
+        from fem_poroib.io.paraview import CurveVTK, GridVTK, NetworkXDMF
 
         system = built.system
         self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm, system.fluid.local_slice) if system.fluid is not None else None
@@ -232,13 +232,12 @@ def main(argv=None):
     out = check_outputs(args, comm)
     built = build(scene, comm)
     sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
-                     failure_path=str(out / f"crawl_{args.model}.last_good.npz"), **scene.time.stepping())
-    sim.t_end = t_end
+                     failure_path=str(out / f"crawl_{args.model}.last_good.npz"), t_end=t_end, **scene.time.stepping())
     net = built.structures["cytoskeleton"]
     stable = f" (estimated stable dt {sim.dt_stable:.3g})" if sim.dt_stable else ""
     say(f"{scene.name}: network {net.n_global} nodes" + "".join(f", {c.name} {built.structures[c.name].n} points"
                                                                for c in scene.curves)
-        + f"; {integrator_label(sim)}, dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
+        + f"; {sim.integrator.label()}, dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
         f"(forward Euler on the adhesion points alone would need dt < {built.structures['adhesion'].stable_dt():.2g} s)")
     recorder = Recorder(built)
     recorder.sample(0.0)
@@ -273,7 +272,7 @@ def main(argv=None):
     summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
                    measured_wall_s=time.perf_counter() - wall0, period_s=period, t_end=sim.t,
                    ms_per_step=sim.ms_per_step(), integrator=sim.integrator.name,
-                   stages=getattr(sim.integrator, "stages", 1))
+                   stages=sim.integrator.stages or 1)
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
         f"mean |T| {summary['mean_abs_traction']:.4g} pN/µm "

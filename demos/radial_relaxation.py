@@ -31,20 +31,21 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable, integrator_label,
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable,
                             parse_dt, printer, quiet_logging, run_main)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
-from fem_poroib.implicit import COUPLINGS
-from fem_poroib.integrators import INTEGRATORS, Simulation, get_integrator
+from fem_poroib.stepping import COUPLINGS
+from fem_poroib.stepping import INTEGRATORS, Simulation, get_integrator
 from fem_poroib.io import network_state, save_npz_atomic
-from fem_poroib.output import GridVTK, NetworkXDMF
-from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS
+from fem_poroib.io.paraview import GridVTK, NetworkXDMF
+from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS
 from fem_poroib.reference import (RadialExact, RadialFD, RadialProblem, normalized_errors,
                                   radial_displacement_field)
 from fem_poroib.structures import Network
-from fem_poroib.system import FluidCoupling, PoroelasticSystem
+from fem_poroib.fluid import FluidCoupling
+from fem_poroib.system import PoroelasticSystem
 
 CENTER = (0.5, 0.5)
 CENTER_3D = (0.5, 0.5, 0.5)
@@ -65,7 +66,7 @@ REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # +
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
           comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          progress_every=0.0, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0,
+          checkpoint_interval=0.0, progress_every=0.0, t_end=None, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0,
           grid="auto"):
     problem = problem or RadialProblem()
     dim = problem.dim
@@ -86,10 +87,11 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
     meta = {"center": center, "N": N, "model": model, "kernel": kernel}
     stepper = get_integrator(integrator)
-    if getattr(stepper, "implicit", False):  # how the implicit ones treat the fluid
+    if stepper.implicit:  # how the implicit ones treat the fluid
         stepper = stepper(system, coupling=coupling)
     sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
-                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every, progress_every=progress_every,
+                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every,
+                     checkpoint_interval=checkpoint_interval, progress_every=progress_every, t_end=t_end,
                      adapt_every=adapt_every, initial_layer=initial_layer)
     return sim, problem
 
@@ -216,14 +218,12 @@ def main(argv=None):
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
                          mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
-                         checkpoint_path=checkpoint, progress_every=args.progress, integrator=args.integrator,
+                         checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
+                         progress_every=args.progress, t_end=args.t_end, integrator=args.integrator,
                          coupling=args.coupling, adapt_every=args.adapt_every, grid=args.grid)
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
-    if args.checkpoint_every:
-        sim.checkpoint_every = max(1, round(args.checkpoint_every / sim.dt))
-    sim.t_end = args.t_end
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network
@@ -232,7 +232,7 @@ def main(argv=None):
     say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {sim.system.fluid.layout} grid, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
-    say(f"{integrator_label(sim)}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
+    say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
     writers = open_outputs(sim, args.output) if args.output else ()
     history = []

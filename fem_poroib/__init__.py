@@ -1,14 +1,22 @@
 """fem_poroib: the poroelastic immersed boundary method of Strychalski, Copos, Lewis & Guy (2015).
 
-The package is organised by what changes for different reasons:
+The package is laid out along what changes for different reasons, lowest layer first:
 
-* structures   -- the network (gmsh-meshed P1 dolfinx structure): positions, nodal areas
-* forces       -- strain energies in UFL and the nodal forces derived from them
-* fluid, kernels, transfer -- the periodic grid, FFT Stokes solver, delta kernels, S and S*
-* system, integrators      -- the network velocity dX/dt and the time steppers (a registry)
-* compat (dolfinx version shims), meshes (gmsh builders), io, cli, reference (validation)
+* ``errors``, ``compat`` (every dolfinx-version difference), ``io.files`` (atomic writers)
+* ``meshes``     -- gmsh builders for the ``.geo`` sources, and any mesh meshio reads
+* ``structures`` -- the network (a gmsh-meshed P1 dolfinx structure) and closed curves
+* ``forces``     -- materials as UFL strain energies and the nodal forces derived from them;
+  springs, curve tension, links, the contraction wave, adhesion
+* ``fluid``      -- the periodic grid, FFT Stokes solver, delta kernels, spreading S and
+  interpolation S*, the distributed grid, the coupling object
+* ``system``     -- the immersed system: every structure's velocity dX/dt
+* ``io.paraview``, ``io.checkpoint`` -- ParaView output and checkpoints of a system
+* ``stepping``   -- the integrators (a registry), stability estimates, the run loop
+* ``scene``, ``radial`` -- scenes as data and the paper's radial problem, built into solvers
+* ``cli``        -- one-line errors, exit codes, the ``fem-poroib`` command
+* ``reference``  -- the radial reference solutions used for validation
 """
 
 __version__ = "0.1.0"
-__all__ = ["compat", "meshes", "structures", "forces", "fluid", "kernels", "transfer", "system",
-           "integrators", "io", "cli", "reference", "errors"]
+__all__ = ["errors", "compat", "io", "meshes", "structures", "forces", "fluid", "system", "stepping", "scene",
+           "radial", "cli", "reference"]

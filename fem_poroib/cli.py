@@ -213,7 +213,7 @@ def scene_overrides(items):
 
 
 def add_integrator_argument(parser):
-    from .integrators import INTEGRATORS
+    from .stepping import INTEGRATORS
 
     parser.add_argument("--integrator", choices=list(INTEGRATORS), default=None,
                         help="time integrator (default: the scene's time.integrator)")
@@ -221,7 +221,7 @@ def add_integrator_argument(parser):
 
 def check_checkpoint(path, comm=None):
     """Refuse, before a run starts, a checkpoint name of neither layout or a place that cannot be written."""
-    from .checkpoint import per_rank
+    from .io.checkpoint import per_rank
 
     check(path.endswith((".npz", ".ckpt")), "checkpoint",
           "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", path)
@@ -229,7 +229,7 @@ def check_checkpoint(path, comm=None):
 
 
 def add_grid_argument(parser):
-    from .system import GRID_LAYOUTS
+    from .fluid import GRID_LAYOUTS
 
     parser.add_argument("--grid", choices=("auto",) + GRID_LAYOUTS, default="auto",
                         help="where the fluid grid lives under MPI: every rank holds all of it (replicated) or one "
@@ -255,12 +255,6 @@ def parse_dt(text):
         raise ParameterError("dt", "must be auto or a number", text) from None
 
 
-def integrator_label(sim):
-    """``rkc2 (12 stages)`` or ``explicit-euler``: what a run's log line says about its integrator."""
-    stages = getattr(sim.integrator, "stages", None)
-    return sim.integrator.name + (f" ({stages} stages)" if stages else "")
-
-
 def add_set_argument(parser):
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
@@ -283,7 +277,7 @@ def _check(args):
 def _run(args):
     import math
 
-    from .integrators import Simulation
+    from .stepping import Simulation
     from .scene import build, describe, load_scene
 
     comm = MPI.COMM_WORLD
@@ -298,14 +292,12 @@ def _run(args):
     say = printer(comm)
     for line in describe(built):
         say(line)
-    sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint, progress_every=args.progress,
+    sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint,
+                     checkpoint_interval=args.checkpoint_every, progress_every=args.progress, t_end=t_end,
                      failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz", **scene.time.stepping())
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")
-    if args.checkpoint_every:
-        sim.checkpoint_every = max(1, round(args.checkpoint_every / sim.dt))
-    sim.t_end = t_end
     say(f"dt = {sim.dt:.3g}, {round((t_end - sim.t) / sim.dt)} steps to t = {t_end:g}")
     with sim.interruptible():
         sim.advance_to(t_end)

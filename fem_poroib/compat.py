@@ -14,7 +14,7 @@ import dolfinx
 from dolfinx import fem
 from dolfinx.io import gmshio
 
-from .io import cache_dir
+from .io.files import cache_dir
 
 __all__ = [
     "function_space",

@@ -30,7 +30,7 @@ and its line in the file::
     [time]
     t_end = 20.0
     dt = 5e-5
-    integrator = "explicit-euler"  # or heun, rkc2, backward-euler, sdirk2 (fem_poroib.integrators)
+    integrator = "explicit-euler"  # or heun, rkc2, backward-euler, sdirk2 (fem_poroib.stepping)
     initial_layer = 0.0            # the first seconds in explicit Euler substeps (forces switched on at t = 0)
 """
 
@@ -81,10 +81,10 @@ class FluidSpec:
               "must be an even integer in [8, 4096]", self.N)
         _positive("fluid.L", self.L)
         _positive("fluid.mu", self.mu)
-        from .kernels import KERNELS
+        from .fluid.kernels import KERNELS
 
         check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
-        from .system import GRID_LAYOUTS
+        from .fluid import GRID_LAYOUTS
 
         check(self.layout in ("auto",) + GRID_LAYOUTS, "fluid.layout", f"must be one of auto, {', '.join(GRID_LAYOUTS)}",
               self.layout)
@@ -206,7 +206,7 @@ class AdhesionSpec:
     update: str = "exact"
 
     def __post_init__(self):
-        from .substrate import FRAMES, UPDATES
+        from .forces.adhesion import FRAMES, UPDATES
 
         key = f"adhesions.{self.name}"
         _positive(f"{key}.k", self.k)
@@ -239,12 +239,12 @@ class LinkSpec:
 class TimeSpec:
     t_end: float
     dt: float = None
-    integrator: str = "explicit-euler"  # a name in fem_poroib.integrators.INTEGRATORS
+    integrator: str = "explicit-euler"  # a name in fem_poroib.stepping.INTEGRATORS
     initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
     adapt_every: float = 0.0  # simulated time between re-estimates of ρ: rkc2's stages, an auto dt (0: once)
 
     def __post_init__(self):
-        from .integrators import INTEGRATORS
+        from .stepping import INTEGRATORS
 
         _positive("time.t_end", self.t_end)
         _positive("time.initial_layer", self.initial_layer, allow_zero=True)
@@ -256,7 +256,7 @@ class TimeSpec:
               self.integrator)
 
     def stepping(self):
-        """The :class:`~fem_poroib.integrators.Simulation` keywords this table sets (all but dt)."""
+        """The :class:`~fem_poroib.stepping.Simulation` keywords this table sets (all but dt)."""
         return {"integrator": self.integrator, "initial_layer": self.initial_layer, "adapt_every": self.adapt_every}
 
 
@@ -450,8 +450,9 @@ def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     from . import meshes
     from .forces import ActiveContraction, CurveTension, Links, elastic_force
     from .structures import Curve, Network
-    from .substrate import Adhesions
-    from .system import Body, Clock, FluidCoupling, ImmersedSystem
+    from .forces.adhesion import Adhesions
+    from .system import Body, Clock, ImmersedSystem
+    from .fluid import FluidCoupling
 
     structures, bodies, forces = {}, [], []
     clock = Clock()

@@ -22,12 +22,12 @@ have a drag); each force term is evaluated only if listed.
 
 Under MPI each rank spreads its owned network nodes (curves only from rank 0) and interpolates
 at its owned nodes and at every curve point, so each rank's copy of a curve moves identically.
-The grid is replicated (the ranks' grids are summed) or, with ``FluidCoupling.build(...,
+The grid is replicated (the ranks' grids are summed) or, with ``fluid.FluidCoupling.build(...,
 layout="distributed")``, cut into x-slabs (points travel to the rank whose slab they touch).
 
 Some parts of a scene are not bodies of the fluid: the adhesion points of the crawling cell
 (eqs. 64–67) sit on the substrate and are updated exactly, given the network's motion over the
-step (``exact`` parts, see :mod:`fem_poroib.substrate`); they carry state (checkpoints, failure
+step (``exact`` parts, see :mod:`fem_poroib.forces.adhesion`); they carry state (checkpoints, failure
 restore) but never enter the grid, and they do not limit the explicit time step.  Forces that
 depend on time read the system's :class:`Clock`, which the integrators set.
 
@@ -37,6 +37,7 @@ added to every body's velocity: it carries the structures but is not a force on 
 Phase timings (``timers``) are accumulated on every evaluation.
 """
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -46,80 +47,9 @@ from mpi4py import MPI
 
 from .errors import ParameterError, check, is_real
 
-__all__ = ["Body", "Clock", "FluidCoupling", "GRID_LAYOUTS", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
+__all__ = ["Body", "Clock", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
 
 PHASES = ("force", "spread", "stokes", "interpolate", "update")
-
-
-GRID_LAYOUTS = ("replicated", "distributed")  # what a FluidCoupling is; "auto" chooses between them (below)
-# "auto": the distributed grid for 3-D grids of more than 128³ points on more than one rank, where it was
-# measured faster (benchmarks/scaling.py on 2 ranks: 162³ 648 against 801 ms per step, 256³ 1192 against
-# 1498; at 128³ they tie, 308 against 315, and on one rank the replicated one is faster at 128³)
-AUTO_DISTRIBUTED_POINTS = 128 ** 3
-
-
-def choose_layout(layout, N, dim, comm, fft="auto"):
-    """The layout ``auto`` stands for (see AUTO_DISTRIBUTED_POINTS); any other value is returned as given.
-
-    Never the distributed grid when an FFT library was asked for (that is the replicated solver's
-    choice) or when the slabs would be thinner than the 4-point kernel's ghost layer.
-    """
-    if layout != "auto":
-        return layout
-    from .distributed import available
-
-    size = 1 if comm is None else comm.size
-    big = dim == 3 and N ** dim > AUTO_DISTRIBUTED_POINTS
-    ok = size > 1 and big and fft == "auto" and N // size >= 3 and available()
-    return "distributed" if ok else "replicated"
-
-
-@dataclass
-class FluidCoupling:
-    """The Eulerian half of the system: a periodic grid, a Stokes solver and a delta-kernel transfer.
-
-    ``layout`` says where the grid lives: ``"replicated"`` (every rank holds all of it; the ranks'
-    spread grids are summed) or ``"distributed"`` (each rank holds one x-slab:
-    :mod:`fem_poroib.distributed`); ``build(layout="auto")``, the default, takes the replicated
-    grid except for 3-D grids above 128³ points on several ranks, where the distributed one was
-    measured faster.  Eulerian fields (``body_force``,
-    ``ImmersedSystem.u_grid``, the pressure) are then this rank's part: ``local_slice`` says which.
-    """
-
-    grid: object
-    stokes: object
-    transfer: object
-    body_force: object = None  # a steady Eulerian force density (this rank's part) driving a background flow, or None
-    layout: str = "replicated"
-
-    @classmethod
-    def build(cls, N, mu, L=1.0, dim=2, kernel="peskin4", comm=None, fft="auto", layout="auto"):
-        from .fluid import PeriodicGrid, StokesFFT
-        from .transfer import Transfer
-
-        check(layout in ("auto",) + GRID_LAYOUTS, "grid", f"must be one of auto, {', '.join(GRID_LAYOUTS)}", layout)
-        grid = PeriodicGrid(N=N, dim=dim, L=L)
-        layout = choose_layout(layout, N, dim, comm, fft)
-        if layout == "distributed":
-            from .distributed import DistributedStokes, SlabTransfer
-
-            check(fft == "auto", "fft", "the distributed grid transforms with mpi4py-fft; leave the FFT at auto", fft)
-            stokes = DistributedStokes(grid, mu, comm or MPI.COMM_WORLD)
-            return cls(grid, stokes, SlabTransfer(grid, stokes, kernel), layout=layout)
-        return cls(grid, StokesFFT(grid, mu, backend=fft, comm=comm), Transfer(grid, kernel, comm=comm))
-
-    @property
-    def local_slice(self):
-        """The part of the global grid this rank holds (index slices along x, y, (z))."""
-        if self.layout == "distributed":
-            return tuple(self.stokes.local_slice)
-        return tuple(slice(0, self.grid.N) for _ in range(self.grid.dim))
-
-    def local_coordinates(self):
-        """This rank's node coordinates along each axis (a list of 1-D arrays, broadcastable with ij indexing)."""
-        axes = self.grid.coordinates()
-        return [a[s].reshape([-1 if b == i else 1 for b in range(self.grid.dim)])
-                for i, (a, s) in enumerate(zip(axes, self.local_slice))]
 
 
 @dataclass
@@ -198,10 +128,15 @@ class ImmersedSystem:
             w = np.asarray(b.structure.weights, dtype=float)
             inv.append((1.0 / (b.drag * w))[:, None] if b.drag is not None else None)
         self._inv_drag_w = inv
+        self._points_lost = False  # a point the transfer could not place since the last state check
         self._spreads = [bool(b.structure.spreads) for b in self.bodies]
         self.u_grid = None  # the last Eulerian velocity
         self.timers = dict.fromkeys(PHASES, 0.0)
         self.evaluations = 0
+
+    def mobility(self, i):
+        """1/(ζ w) of body ``i``'s points, (n_owned, 1): its velocity per nodal force (None: moves with the fluid)."""
+        return self._inv_drag_w[i]
 
     def body(self, name):
         for b in self.bodies:
@@ -239,15 +174,11 @@ class ImmersedSystem:
         t1 = time.perf_counter()
         t["force"] += t1 - t0
         if self.fluid is not None:
-            tr = self.fluid.transfer
-            tr.set_points(self._positions(), strict=False)  # a lost point is reported by state_check
-            f = tr.spread(self._spread_forces())  # nodal forces F̃: Σ f h^d = Σ F̃
-            if self.fluid.body_force is not None:
-                f += self.fluid.body_force
+            f = self._fluid_forcing(strict=False)
             t2 = time.perf_counter()
             self.u_grid = self.fluid.stokes.solve(f)
             t3 = time.perf_counter()
-            self._V += tr.interpolate(self.u_grid)
+            self._V += self.fluid.transfer.interpolate(self.u_grid)
             t4 = time.perf_counter()
             t["spread"] += t2 - t1
             t["stokes"] += t3 - t2
@@ -256,6 +187,19 @@ class ImmersedSystem:
             self._V += self.background(self._positions(), self.clock.t)
         self.evaluations += 1
         return self.velocity
+
+    def _fluid_forcing(self, strict):
+        """The grid force density: every body's nodal forces F̃ spread at its points (Σ f h^d = Σ F̃),
+        plus the Eulerian body force.  A point that cannot be placed (NaN, far off the grid) is an
+        error with ``strict``; inside a run it contributes nothing and the next state check reports
+        it (raising on one rank only would leave the others waiting)."""
+        tr = self.fluid.transfer
+        if not tr.set_points(self._positions(), strict=strict):
+            self._points_lost = True
+        f = tr.spread(self._spread_forces())
+        if self.fluid.body_force is not None:
+            f += self.fluid.body_force
+        return f
 
     def _positions(self):
         for b, (a, e) in zip(self.bodies, zip(self._offsets[:-1], self._offsets[1:])):
@@ -311,12 +255,7 @@ class ImmersedSystem:
         if self.fluid is None:
             return None, None
         self.body_forces()
-        tr = self.fluid.transfer
-        tr.set_points(self._positions())
-        f = tr.spread(self._spread_forces())
-        if self.fluid.body_force is not None:
-            f += self.fluid.body_force
-        return self.fluid.stokes.solve(f, pressure=True)
+        return self.fluid.stokes.solve(self._fluid_forcing(strict=True), pressure=True)
 
     # --- state ----------------------------------------------------------------------------
     def state_arrays(self):
@@ -354,11 +293,11 @@ class ImmersedSystem:
     def state_check(self):
         """None if every structure is usable, else what is wrong (collective)."""
         if self.fluid is not None:
-            lost = self.fluid.transfer.lost
+            lost = self._points_lost
             if self.comm.size > 1:
                 lost = self.comm.allreduce(lost, op=MPI.LOR)
+            self._points_lost = False
             if lost:
-                self.fluid.transfer.lost = False
                 return "a structure's points left the grid (NaN/Inf or beyond 1e12 box lengths)"
         for name, part in self.named_parts():
             problem = part.state_check()
@@ -395,63 +334,16 @@ class ImmersedSystem:
         """(name, structure or exact part) of everything that carries state, bodies first."""
         return [(b.name, b.structure) for b in self.bodies] + [(e.name, e) for e in self.exact]
 
-    # --- stability ------------------------------------------------------------------------
-    def spectral_radius(self, iterations=200, rtol=1e-4, min_iterations=20):
-        """Largest |eigenvalue| of the linearised map (positions ↦ velocities) at the current state.
-
-        Power iteration on central finite differences of :meth:`velocities`, stopped when the
-        estimate changes by less than ``rtol`` between iterations (after ``min_iterations``); the
-        start vector is a fixed function of the reference coordinates, so every partition starts
-        alike, and the stopping test uses reduced (global) quantities, so every rank stops together
-        (collective).  The state is restored afterwards.  Used to choose a stable explicit time step.
-        """
-        saved = self.copy_state()
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflow shows as lam = inf: the caller refuses it
-            lam = self._power_iteration(iterations, rtol, min_iterations)
-        self.set_state(saved)
-        for b in self.bodies:
-            b.structure.sync()
-        self.reset_timers()
-        return lam
-
-    def _power_iteration(self, iterations, rtol, min_iterations):
-        comm = self.comm
-        counted = [bool(b.structure.counts_in_norms) for b in self.bodies]
-        owned0 = [b.structure.owned_state.copy() for b in self.bodies]
-        v = []
-        for b in self.bodies:
-            s = b.structure.s[: b.structure.n_owned]
-            vb = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(s.shape[1])], axis=1)
-            if s.shape[1] == 3:
-                vb += np.sin(773.0 * s[:, 2])[:, None]
-            v.append(vb)
-        scale = min(b.structure.spacing for b in self.bodies)  # the finest typical point spacing
-
-        def reduce_sum(arrays):
-            return comm.allreduce(sum(float(np.sum(a * a)) for a, c in zip(arrays, counted) if c), op=MPI.SUM)
-
-        def set_positions(sign, eps):
-            for b, q0, vb in zip(self.bodies, owned0, v):
-                b.structure.owned_state[:] = q0 + sign * eps * vb
-                b.structure.sync()
-
-        lam = 0.0
-        for it in range(iterations):
-            vmax = max((float(np.abs(vb).max()) for vb in v if vb.size), default=0.0)
-            vmax = comm.allreduce(vmax, op=MPI.MAX)
-            v = [vb / vmax for vb in v]
-            norm_v = np.sqrt(reduce_sum(v))
-            eps = 1e-7 * scale
-            set_positions(+1.0, eps)
-            Vp = [x.copy() for x in self.velocities()]
-            set_positions(-1.0, eps)
-            Jv = [(a - b) / (2 * eps) for a, b in zip(Vp, self.velocities())]
-            previous = lam
-            lam = np.sqrt(reduce_sum(Jv)) / norm_v
-            v = Jv
-            if not np.isfinite(lam) or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
-                break
-        return lam
+    # --- timers ---------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def untimed(self):
+        """Evaluations inside this block (a stability estimate, a diagnostic) leave the phase timers
+        and the evaluation count as they were."""
+        timers, evaluations = dict(self.timers), self.evaluations
+        try:
+            yield self
+        finally:
+            self.timers, self.evaluations = timers, evaluations
 
     def reset_timers(self):
         self.timers = dict.fromkeys(PHASES, 0.0)

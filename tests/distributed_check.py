@@ -10,9 +10,9 @@ import sys
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.distributed import DistributedStokes, SlabTransfer
+from fem_poroib.fluid.distributed import DistributedStokes, SlabTransfer
 from fem_poroib.fluid import PeriodicGrid, StokesFFT
-from fem_poroib.transfer import Transfer
+from fem_poroib.fluid.transfer import Transfer
 
 comm = MPI.COMM_WORLD
 worst = {"stokes": 0.0, "spread": 0.0, "interpolate": 0.0}
@@ -60,8 +60,8 @@ for dim, N, kernel in ((2, 32, "peskin4"), (3, 16, "peskin4"), (3, 20, "peskin3"
         raise SystemExit("a NaN position was accepted")
     except ValueError as exc:
         assert "positions must be finite" in str(exc)
-    tr.set_points(bad, strict=False)  # inside a run: the bad rank's points carry nothing, the run's check reports it
-    assert comm.allreduce(tr.lost, op=MPI.LOR) and tr.lost == (comm.rank == comm.size - 1)
+    lost = not tr.set_points(bad, strict=False)  # inside a run: the bad rank's points carry nothing, the run's check reports it
+    assert comm.allreduce(lost, op=MPI.LOR) and lost == (comm.rank == comm.size - 1)
 if comm.rank == 0:
     print("worst relative difference " + ", ".join(f"{k} {v:.3e}" for k, v in worst.items()))
     sys.exit(0 if max(worst.values()) < 1e-12 else 1)

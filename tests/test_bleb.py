@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import launch
 
-from fem_poroib.output import read_vti, read_vtp
+from fem_poroib.io.paraview import read_vti, read_vtp
 
 ROOT = Path(__file__).resolve().parent.parent
 

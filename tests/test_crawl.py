@@ -12,7 +12,7 @@ from fem_poroib import meshes
 from fem_poroib.forces import ActiveContraction
 from fem_poroib.scene import build, load_scene
 from fem_poroib.structures import Network
-from fem_poroib.substrate import Adhesions
+from fem_poroib.forces.adhesion import Adhesions
 from fem_poroib.system import Clock
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -134,7 +134,7 @@ def test_adhesion_and_substrate_forces_balance(capsule):
 
 def test_elastic_scene_builds_no_fluid_and_never_calls_stokes(monkeypatch):
     from fem_poroib import fluid
-    from fem_poroib.integrators import Simulation
+    from fem_poroib.stepping import Simulation
 
     def refuse(*args, **kwargs):
         raise AssertionError("the elastic cell called the Stokes solver")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import launch
 
-from fem_poroib.distributed import available
+from fem_poroib.fluid.distributed import available
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.skipif(not available(), reason="needs mpi4py-fft (python3-mpi4py-fft)")
@@ -45,7 +45,7 @@ def test_distributed_run_matches_the_serial_replicated_run(tmp_path, dim, N, t_e
     a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
     assert int(a["steps"]) == int(b["steps"]) > 5
     assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()  # measured 6e-14 (3-D)
-    from fem_poroib.output import read_vti
+    from fem_poroib.io.paraview import read_vti
 
     last = sorted((tmp_path / "b").glob("fluid_*.pvti"))[-1]
     assert len(list((tmp_path / "b").glob(last.stem + "_p*.vti"))) == 2  # one piece per rank
@@ -187,7 +187,7 @@ def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_
     """A crash after the rank files of a new checkpoint but before its manifest: restart finds the previous one."""
     from fem_poroib.cli import load_script
 
-    from fem_poroib import checkpoint
+    from fem_poroib.io import checkpoint
 
     demo = load_script(RADIAL)
     sim, _ = demo.setup(N=16, dt=1e-3, problem=demo.RadialProblem(dim=3))
@@ -218,7 +218,7 @@ def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_
 def test_auto_layout_takes_the_distributed_grid_only_where_it_was_measured_faster():
     from types import SimpleNamespace
 
-    from fem_poroib.system import choose_layout
+    from fem_poroib.fluid import choose_layout
 
     two, eight = SimpleNamespace(size=2), SimpleNamespace(size=8)
     assert choose_layout("auto", 256, 3, two) == "distributed"  # 1192 against 1498 ms per step (scaling.py)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import fem_poroib.fluid as fluid
+import fem_poroib.fluid.stokes as fluid
 from fem_poroib.errors import ParameterError
 from fem_poroib.fluid import PeriodicGrid, StokesFFT, fftw_available
 

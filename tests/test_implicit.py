@@ -7,10 +7,9 @@ from mpi4py import MPI
 from fem_poroib import meshes
 from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, SpringForce, neo_hookean
-from fem_poroib.implicit import NetworkNewton
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import SDIRK2, NetworkNewton, Simulation, elastic_spectral_radius, spectral_radius, stable_dt
 from fem_poroib.structures import Network
-from fem_poroib.system import FluidCoupling, PoroelasticSystem
+from fem_poroib.system import PoroelasticSystem
 
 from test_integrators import _errors, build
 
@@ -79,7 +78,7 @@ def test_implicit_needs_an_energy_network():
 def test_stable_at_100x_the_explicit_limit(name):
     """In the fluid, at 100x forward Euler's limit, the disk relaxes monotonically and stays accurate."""
     system = build(fluid=True)
-    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_e = stable_dt(system)
     q0 = system.network.q_owned.copy()
     sim = Simulation(system, integrator=name, dt=100 * dt_e)
     sizes = []
@@ -96,8 +95,6 @@ def test_backward_euler_is_first_order():
 
 @pytest.mark.parametrize("coupling", ["lagged", "iterated"])
 def test_sdirk2_is_second_order_in_the_fluid(coupling):
-    from fem_poroib.implicit import SDIRK2
-
     e1, e2 = _errors(lambda system: SDIRK2(system, coupling=coupling), (8.0, 4.0), fluid=True)
     assert 3.5 < e1 / e2 < 4.6, (e1, e2)
 
@@ -106,14 +103,12 @@ def test_sdirk2_is_second_order_in_the_fluid(coupling):
 def test_hessian_eigenvalue_predicts_the_network_limit(model):
     """Without a fluid the network operator (ξW)⁻¹K is the whole linearisation: its largest eigenvalue
     (UFL Hessian, lumped mass) equals the power-iteration estimate on the velocities."""
-    from fem_poroib.implicit import elastic_spectral_radius
-
     net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 32))
     net.set_displacement(lambda s: 1e-4 * (s - 0.5))
     force = HyperelasticForce(net, neo_hookean(0.05, 0.05)) if model == "neo-hookean" else SpringForce(net, 0.05)
     system = PoroelasticSystem(net, [force], xi=2.0)
     lam = elastic_spectral_radius(net, force, 2.0)
-    assert abs(lam / system.spectral_radius() - 1) < 0.01
+    assert abs(lam / spectral_radius(system) - 1) < 0.01
 
 
 def test_implicit_in_parallel_matches_serial(tmp_path):
@@ -136,8 +131,6 @@ def test_every_hard_case_runs_implicitly_or_stops_with_the_documented_error():
     import sys
 
     from fem_poroib.errors import InstabilityError
-    from fem_poroib.implicit import SDIRK2, elastic_spectral_radius
-
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent.parent / "benchmarks"))
     import stability
 

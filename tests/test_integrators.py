@@ -7,10 +7,11 @@ from mpi4py import MPI
 from fem_poroib import meshes
 from fem_poroib.errors import InstabilityError, ParameterError
 from fem_poroib.forces import HyperelasticForce, neo_hookean
-from fem_poroib.integrators import (INTEGRATORS, RungeKuttaChebyshev, Simulation, get_integrator, nice_dt,
-                                    rkc_coefficients)
+from fem_poroib.stepping import INTEGRATORS, RungeKuttaChebyshev, Simulation, get_integrator, nice_dt, stable_dt
+from fem_poroib.stepping.schemes import rkc_coefficients
 from fem_poroib.structures import Network
-from fem_poroib.system import FluidCoupling, PoroelasticSystem
+from fem_poroib.fluid import FluidCoupling
+from fem_poroib.system import PoroelasticSystem
 
 
 def test_nice_dt():
@@ -49,7 +50,7 @@ def test_stability_estimate_is_sharp(fluid):
     """The run is stable just below the estimated limit and blows up just above it."""
     system = build(fluid)
     q0 = system.network.q_local.copy()
-    dt_stable = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_stable = stable_dt(system)
     growth = {}
     for factor in (0.9, 1.15):
         system.network.q_local[:] = q0
@@ -143,7 +144,7 @@ def test_rkc_stability_interval(s):
 def _errors(name, factors, fluid=False, T_factor=40, **kw):
     system = build(fluid=fluid)
     q0 = system.network.q_local.copy()
-    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_e = stable_dt(system)
 
     def run(integrator, dt):
         system.network.q_local[:] = q0
@@ -172,7 +173,7 @@ def test_rkc_stages_follow_dt_and_stay_stable():
     """At 50x forward Euler's limit rkc2 takes ~sqrt(50·2/(0.65·0.8)) stages and the relaxation stays bounded."""
     system = build(fluid=True)
     q0 = np.abs(system.network.q_owned).max()
-    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_e = stable_dt(system)
     sim = Simulation(system, integrator="rkc2", dt=50 * dt_e)
     assert 12 <= sim.integrator.stages <= 16
     assert sim.integrator.beta * sim.integrator.margin >= 50 * dt_e * sim.rho
@@ -187,7 +188,7 @@ def test_rkc_needs_dt():
 
 def test_initial_layer_is_substepped():
     system = build(fluid=False)
-    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_e = stable_dt(system)
     sim = Simulation(system, integrator="rkc2", dt=10 * dt_e, initial_layer=30 * dt_e)
     s = sim.integrator.stages
     system.reset_timers()
@@ -199,7 +200,7 @@ def test_rkc_restart_keeps_stages(tmp_path):
     """The stage count is part of the checkpoint (it may have been re-estimated during the run)."""
     system = build(fluid=False)
     q0 = system.network.q_local.copy()
-    dt_e = Simulation(system, dt=1.0).estimate_stable_dt()
+    dt_e = stable_dt(system)
     sim = Simulation(system, integrator="rkc2", dt=20 * dt_e, adapt_every=40 * dt_e)
     sim.integrator.set_stages(sim.integrator.stages + 3)  # as if a re-estimate had raised them
     sim.advance(1)

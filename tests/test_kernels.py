@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fem_poroib.errors import ParameterError
-from fem_poroib.kernels import DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel
+from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel
 
 NAMES = ["peskin4", "peskin3", "cosine"]
 R = np.random.default_rng(12345).uniform(-3.0, 3.0, 2000)

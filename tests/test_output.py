@@ -8,7 +8,7 @@ import pytest
 from helpers import launch
 
 from fem_poroib.fluid import PeriodicGrid
-from fem_poroib.output import CurveVTK, GridVTK, read_vti, read_vtp
+from fem_poroib.io.paraview import CurveVTK, GridVTK, read_vti, read_vtp
 from fem_poroib.structures import Curve
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -9,7 +9,7 @@ from helpers import launch
 from mpi4py import MPI
 
 from fem_poroib.errors import ParameterError
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import Simulation
 from fem_poroib.scene import build, dump_scene, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent

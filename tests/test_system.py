@@ -8,7 +8,8 @@ from fem_poroib import meshes
 from fem_poroib.errors import ParameterError
 from fem_poroib.forces import HyperelasticForce, linear_elastic, neo_hookean
 from fem_poroib.structures import Network
-from fem_poroib.system import FluidCoupling, PoroelasticSystem
+from fem_poroib.fluid import FluidCoupling
+from fem_poroib.system import PoroelasticSystem
 
 
 @pytest.fixture(scope="module")

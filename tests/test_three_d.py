@@ -5,10 +5,11 @@ from mpi4py import MPI
 
 from fem_poroib import meshes
 from fem_poroib.forces import HyperelasticForce, neo_hookean
-from fem_poroib.integrators import Simulation
+from fem_poroib.stepping import Simulation
 from fem_poroib.reference import RadialExact, RadialProblem, normalized_errors, radial_displacement_field
 from fem_poroib.structures import Network
-from fem_poroib.system import FluidCoupling, PoroelasticSystem
+from fem_poroib.fluid import FluidCoupling
+from fem_poroib.system import PoroelasticSystem
 
 
 def test_ball_relaxes_like_the_spherical_reference():

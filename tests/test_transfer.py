@@ -5,8 +5,8 @@ import pytest
 
 from fem_poroib.errors import ParameterError
 from fem_poroib.fluid import PeriodicGrid
-from fem_poroib.kernels import KERNELS
-from fem_poroib.transfer import Transfer, stencil_weights
+from fem_poroib.fluid.kernels import KERNELS
+from fem_poroib.fluid.transfer import Transfer, stencil_weights
 
 NAMES = list(KERNELS)
 CASES = [(2, 32, 1.0), (2, 24, 2.5), (3, 12, 1.0)]

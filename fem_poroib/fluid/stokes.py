@@ -56,7 +56,7 @@ import numba
 import numpy as np
 import scipy.fft as sfft
 
-from .errors import ParameterError, check, is_integer
+from ..errors import ParameterError, check, is_integer
 
 __all__ = ["PeriodicGrid", "StokesFFT", "BACKENDS", "fftw_available"]
 
@@ -74,7 +74,7 @@ _wisdom_loaded = False
 
 
 def _wisdom_path():
-    from .io import cache_dir
+    from ..io.files import cache_dir
 
     return os.path.join(cache_dir("fftw"), "wisdom.pickle")
 
@@ -109,7 +109,7 @@ def _with_wisdom(make_plans, comm=None):
     after = fftw.export_wisdom()
     if root and after != before:
         try:
-            from .io import save_bytes_atomic
+            from ..io.files import save_bytes_atomic
 
             save_bytes_atomic(path, pickle.dumps(after))
         except OSError:

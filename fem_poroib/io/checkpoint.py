@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError
-from .io import save_npz_atomic
-from .system import state_prefix
+from ..errors import ParameterError
+from .files import save_npz_atomic
+from ..system import state_prefix
 
 __all__ = ["save", "load"]
 

@@ -12,7 +12,7 @@ so both solvers give the same velocity to rounding (tested under ``mpirun -n 2``
 
 :class:`SlabTransfer` is spreading (eq. 10) and interpolation (eq. 11) onto these slabs.  A
 Lagrangian point's stencil covers the x-planes base .. base + w − 1 (w the kernel's width; base
-as in :mod:`fem_poroib.transfer`); the rank whose slab holds ``base`` is the point's *home*.
+as in :mod:`fem_poroib.fluid.transfer`); the rank whose slab holds ``base`` is the point's *home*.
 At each :meth:`SlabTransfer.set_points` every rank sends the points it owns (the network's
 dolfinx partition, which knows nothing of slabs) to their homes (one ``Alltoallv`` of the
 positions); a home spreads into its slab padded with w − 1 ghost planes above it and sends the
@@ -21,7 +21,7 @@ go to rank 0).  Interpolation is the reverse: a rank receives the next rank's fi
 planes of u into its ghost planes, interpolates at the points it is home to and returns each
 value to the point's owner.  So only ghost layers and the points a rank does not own near its
 slab travel; no rank ever holds more of the grid than its slab and w − 1 planes.  The compiled
-loops are :mod:`fem_poroib.transfer`'s (they read the padded slab's shape).
+loops are :mod:`fem_poroib.fluid.transfer`'s (they read the padded slab's shape).
 
 ``python3 -m mpi4py_fft`` is Debian's python3-mpi4py-fft.
 """
@@ -32,8 +32,8 @@ import numba
 import numpy as np
 from mpi4py import MPI
 
-from .errors import ParameterError, check
-from .fluid import PeriodicGrid, empty_grid
+from ..errors import ParameterError, check
+from .stokes import PeriodicGrid, empty_grid
 from .kernels import get_kernel
 from .transfer import _interp2, _interp3, _spread2, _spread3, _stencil
 
@@ -173,7 +173,7 @@ class DistributedStokes:
 class SlabTransfer:
     """Spreading and interpolation between Lagrangian points and the slabs of a :class:`DistributedStokes`.
 
-    The interface of :class:`fem_poroib.transfer.Transfer`, with slab-shaped grid fields: each rank
+    The interface of :class:`fem_poroib.fluid.transfer.Transfer`, with slab-shaped grid fields: each rank
     calls :meth:`set_points` with the points it owns (any number, anywhere), :meth:`spread` returns
     its slab (d, n_x, N, ..) of the force density and :meth:`interpolate` takes its slab of u.  All
     three are collective.  The slab :meth:`spread` returns is a view of the padded work array,
@@ -220,7 +220,6 @@ class SlabTransfer:
         self._size = comm.size
         self._M = 0
         self._ready = False
-        self.lost = False
         self.timers = {"exchange": 0.0}
 
     @property
@@ -252,8 +251,9 @@ class SlabTransfer:
     def set_points(self, X, strict=True):
         """Send this rank's points X (M, d) to their homes and compute their stencils there (collective).
 
-        A NaN/Inf or absurdly far point is a ParameterError on every rank; with ``strict=False`` the
-        rank that has it sends no points (its interpolated values are zero) and sets ``lost``.
+        Returns True if every point of this rank was placed.  A NaN/Inf or absurdly far point is a
+        ParameterError on every rank; with ``strict=False`` the rank that has it sends no points
+        (its interpolated values are zero) and returns False.
         """
         X = np.ascontiguousarray(X, dtype=np.float64)
         d, N, w, kid = self.grid.dim, self.grid.N, self.kernel.width, self.kernel.kid
@@ -271,7 +271,6 @@ class SlabTransfer:
                   float(np.abs(X).max()) if not ok else "(on another rank)")
         self._M = M = X.shape[0]
         if not ok:
-            self.lost = True
             home = np.zeros(0, dtype=np.int64)
             self._order = np.zeros(0, dtype=np.int64)
         else:
@@ -289,6 +288,7 @@ class SlabTransfer:
         self._base[:, 0] -= self.lo  # local x-plane, in [0, n): the stencil ends in the ghost planes
         self.timers["exchange"] += t1 - t0
         self._ready = True
+        return ok
 
     def _check_ready(self):
         if not self._ready:

@@ -3,7 +3,7 @@
 Discrete forms of eqs. (10)-(11) of Strychalski, Copos, Lewis & Guy,
 J. Comput. Phys. 282 (2015), on the periodic grid x_i = i h, h = L / N
 (:class:`fem_poroib.fluid.PeriodicGrid`), with delta_h(x) = prod_d phi(x_d/h)/h
-(:mod:`fem_poroib.kernels`):
+(:mod:`fem_poroib.fluid.kernels`):
 
     f(x_i) = sum_k  F~_k delta_h(x_i - X_k),                          (10)
     U_k    = sum_i  u(x_i) delta_h(x_i - X_k) h^d.                    (11)
@@ -49,8 +49,8 @@ import math
 import numba
 import numpy as np
 
-from .errors import ParameterError, check
-from .fluid import PeriodicGrid, empty_grid
+from ..errors import ParameterError, check
+from .stokes import PeriodicGrid, empty_grid
 from .kernels import get_kernel
 
 __all__ = ["Transfer", "stencil_weights"]
@@ -61,7 +61,7 @@ def stencil_weights(kid, s, w):
     """Stencil of a point at s (grid units): fill w[0:width] with phi(s - (base + j)), return base.
 
     base = floor(s) - 1 for the 4-point kernels, round(s) - 1 (= floor(s - 1/2)) for peskin3; the
-    weights equal ``DeltaKernel.phi`` (fem_poroib.kernels) at the distances s - base - j to rounding, and use one square
+    weights equal ``DeltaKernel.phi`` (fem_poroib.fluid.kernels) at the distances s - base - j to rounding, and use one square
     root (peskin4, peskin3) or one sine/cosine pair (cosine) per point and axis.
     """
     if kid == 1:
@@ -94,7 +94,7 @@ def stencil_weights(kid, s, w):
 # The stencil of a point is stored as ONE wrapped base index per axis (int32, in [0, N)) and the
 # ``width`` weights per axis; its nodes along an axis are base, base+1, .., base+width-1, wrapped
 # modulo N only where base + width > N.  The sizes are read per axis from the grid array, so the
-# same loops spread into one rank's x-slab padded with ghost planes (fem_poroib.distributed), whose
+# same loops spread into one rank's x-slab padded with ghost planes (fem_poroib.fluid.distributed), whose
 # base indices along x are local and never wrap.  That is checked once per point for the last (contiguous)
 # axis, whose innermost loop then runs over contiguous memory with unsigned indices (numba adds
 # no negative-index wrap-around for unsigned integers, so LLVM vectorises the width-4 rows); the
@@ -484,7 +484,7 @@ def _comm_size(comm):
 class Transfer:
     """Spreading (eq. 10) and interpolation (eq. 11) on a :class:`PeriodicGrid`.
 
-    ``kernel`` is a name from :data:`fem_poroib.kernels.KERNELS` (default
+    ``kernel`` is a name from :data:`fem_poroib.fluid.kernels.KERNELS` (default
     ``"peskin4"``); ``comm`` an optional mpi4py communicator over which
     :meth:`spread` sums the replicated grid.
     """
@@ -517,7 +517,6 @@ class Transfer:
         self._alloc(0)
         self._M = 0
         self._ready = False
-        self.lost = False  # set when set_points(strict=False) met a point it cannot place
         self._spread_k = _spread2 if d == 2 else _spread3
         self._interp_k = _interp2 if d == 2 else _interp3
         self._scale = 1.0 / grid.h ** d
@@ -538,9 +537,10 @@ class Transfer:
     def set_points(self, X, strict=True):
         """Set the Lagrangian positions X (M, d) and compute their stencils (base indices and weights).
 
-        A NaN/Inf or absurdly far point is a ParameterError; with ``strict=False`` (inside a run,
-        where raising on one rank only would leave the others waiting) it contributes nothing and
-        ``lost`` is set instead, for the run's state check to report.
+        Returns True if every point was placed.  A NaN/Inf or absurdly far point is a
+        ParameterError; with ``strict=False`` (inside a run, where raising on one rank only would
+        leave the others waiting) the points contribute nothing and False is returned, for the
+        run's state check to report.
         """
         X = np.ascontiguousarray(X, dtype=np.float64)
         d = self._dim
@@ -551,11 +551,11 @@ class Transfer:
             self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
         base = self._base_buf[:M]
         wts = self._wts_buf[:M]
-        if not _stencil(X, self._inv_h, self._N, self._kid, self._lim, self._tmp[0], self._tmp[1], base, wts):
+        placed = _stencil(X, self._inv_h, self._N, self._kid, self._lim, self._tmp[0], self._tmp[1], base, wts)
+        if not placed:
             if not strict:  # a run blowing up: no contributions from these points; state_check reports it
                 base[:] = 0
                 wts[:] = 0.0
-                self.lost = True
             else:
                 self._ready = False                          # the previous points are gone as well
                 self._M = 0
@@ -566,6 +566,7 @@ class Transfer:
         self._wts = wts
         self._F_shape = self._U_shape = (M, d)
         self._ready = True
+        return placed
 
     def spread(self, F, out=None):
         """Grid force density f (d, N, .., N) from the nodal forces F (M, d) at the current points."""

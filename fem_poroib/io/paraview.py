@@ -25,8 +25,8 @@ import numpy as np
 from dolfinx import fem
 from dolfinx.io import XDMFFile
 
-from .errors import ParameterError
-from .io import save_bytes_atomic
+from ..errors import ParameterError
+from .files import save_bytes_atomic
 
 __all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "read_vti", "read_vtp"]
 

@@ -34,7 +34,7 @@ import numba
 import numpy as np
 from mpi4py import MPI
 
-from .errors import ParameterError, check, is_real
+from ..errors import ParameterError, check, is_real
 
 __all__ = ["Adhesions"]
 

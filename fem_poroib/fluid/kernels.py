@@ -44,7 +44,7 @@ units.  Three kernels are provided:
 4); ``kid`` is the small integer that selects the kernel inside numba-compiled
 code, so one cached compiled function serves every kernel.
 
-The compiled transfer code (:mod:`fem_poroib.transfer`) evaluates all
+The compiled transfer code (:mod:`fem_poroib.fluid.transfer`) evaluates all
 ``width`` weights of a point at once with one square root (its
 ``stencil_weights``); the tests check it against :meth:`DeltaKernel.phi`.
 """
@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = [
     "DeltaKernel",

@@ -27,7 +27,7 @@ strains of the validation problems one factorisation serves a whole run.
 * ``"iterated"``: each stage is fully implicit in f_I + f_X; f_X is iterated to convergence by
   fixed-point (Picard) iteration around the Newton solve (one fluid solve per iteration).
 
-Integrators (registered in :mod:`fem_poroib.integrators`):
+Integrators (registered with :func:`fem_poroib.stepping.schemes.register`):
 
 * ``backward-euler``: Yⁿ⁺¹ = Yⁿ + Δt (f_X(Yⁿ) + f_I(Yⁿ⁺¹)) (lagged), or backward Euler (iterated);
   first order.
@@ -43,12 +43,13 @@ import math
 import time
 
 import numpy as np
-import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
-from .errors import InstabilityError, ParameterError, check, is_real
+from .. import compat
+from ..errors import InstabilityError, ParameterError, check, is_real
+from ..forces.energy import EnergyForce
+from .schemes import Integrator, register
 
 __all__ = ["NewtonFailure", "NetworkNewton", "ImplicitIntegrator", "BackwardEuler", "SDIRK2", "COUPLINGS"]
 
@@ -163,20 +164,15 @@ class NetworkNewton:
         self.seconds += time.perf_counter() - tick
 
 
-class ImplicitIntegrator:
+class ImplicitIntegrator(Integrator):
     """Common set-up of the implicit integrators: the network body, its energy force and Newton solver."""
 
-    name = None
-    citation = None
-    order = 1
     implicit = True
 
     def __init__(self, system, coupling="lagged", rtol=1e-10, picard_rtol=1e-10, max_picard=50):
         check(coupling in COUPLINGS, "coupling", f"must be one of {', '.join(COUPLINGS)}", coupling)
         check(is_real(picard_rtol) and 0 < picard_rtol < 1, "picard_rtol", "must be in (0, 1)", picard_rtol)
-        from .forces import EnergyForce
-
-        self.system = system
+        super().__init__(system)
         self.coupling = coupling
         self.picard_rtol, self.max_picard = float(picard_rtol), int(max_picard)
         self.body = None
@@ -193,7 +189,7 @@ class ImplicitIntegrator:
                                  "material or the spring model) and a drag")
         b = system.bodies[self.body]
         self.drag = float(b.drag)
-        self.inv_drag_w = system._inv_drag_w[self.body]
+        self.inv_drag_w = system.mobility(self.body)
         self.newton = NetworkNewton(b.structure, self.energy, self.drag, rtol=rtol)
         self.picard_iterations = 0
 
@@ -209,11 +205,6 @@ class ImplicitIntegrator:
         fI[self.body] = self.energy.latest * self.inv_drag_w  # the energy force of that evaluation
         V[self.body] -= fI[self.body]
         return V, fI
-
-    def _set(self, values):
-        for x, y in zip(self.system.owned_states(), values):
-            x[:] = y
-        self.system.sync()
 
     def _implicit_stage(self, base, a_dt, fX):
         """Y = base + aΔt (f_X + f_I(Y)) with f_X given: explicit bodies directly, the network by Newton."""
@@ -253,6 +244,7 @@ class ImplicitIntegrator:
         return s
 
 
+@register
 class BackwardEuler(ImplicitIntegrator):
     """IMEX Euler (lagged fluid) or backward Euler (iterated): first order, L-stable in the network."""
 
@@ -274,6 +266,7 @@ class BackwardEuler(ImplicitIntegrator):
         system.finish_step(dt)
 
 
+@register
 class SDIRK2(ImplicitIntegrator):
     """Alexander's L-stable SDIRK2 for the network's elasticity, with the IMEX (2,2,2) explicit tableau
     of Ascher, Ruuth & Spiteri for the rest (lagged) or SDIRK2 for everything (iterated); second order."""
@@ -307,38 +300,3 @@ class SDIRK2(ImplicitIntegrator):
             self._fully_implicit_stage(base, g * dt, fX2, dt, t_start)  # Y₃ = Yⁿ + (1−γ)Δt f(Y₂) + γΔt f(Y₃)
         system.clock.t = t_start
         system.finish_step(dt)
-
-
-def elastic_spectral_radius(network, force, drag, iterations=500, rtol=1e-5):
-    """Largest eigenvalue of the network operator (ξ W)⁻¹ K: K = d²E/dq² the energy's UFL Hessian
-    assembled by dolfinx, W the lumped mass (the nodal areas).  2/λ is forward Euler's limit from the
-    network's elasticity through its own drag (the fluid ignored).
-
-    Power iteration with the Rayleigh quotient on the symmetric D^{-1/2} K D^{-1/2}, D = ξ W, from a
-    start vector fixed by the reference coordinates (so every partition starts alike), stopped when
-    the quotient changes by less than ``rtol`` (collective).
-    """
-    A = compat.create_matrix(force.stiffness_form())
-    compat.assemble_matrix_into(A, force.stiffness_form())
-    comm = network.comm
-    d = network.dim
-    scale = 1.0 / np.sqrt(np.repeat(drag * np.asarray(network.dA, dtype=float), d))
-    s = network.s
-    v = np.stack([np.sin(997.0 * s[:, 0] + 577.0 * s[:, 1] + 1.3 * c) for c in range(d)], axis=1).ravel()
-    x, y = A.createVecRight(), A.createVecLeft()
-
-    def norm(a):
-        return math.sqrt(comm.allreduce(float(np.dot(a, a)), op=MPI.SUM))
-
-    lam = 0.0
-    for it in range(iterations):
-        v /= norm(v)
-        x.array[:] = scale * v
-        A.mult(x, y)
-        w = scale * y.array
-        previous, lam = lam, comm.allreduce(float(np.dot(v, w)), op=MPI.SUM)
-        v = w
-        if it > 10 and abs(lam - previous) <= rtol * abs(lam):
-            break
-    A.destroy()
-    return lam

@@ -1,0 +1,17 @@
+"""The fluid and its coupling to the structures: the periodic grid, Stokes by FFT, delta kernels, S and S*.
+
+* :mod:`~fem_poroib.fluid.stokes` -- :class:`PeriodicGrid` and the spectral Stokes solver (eqs. 14, 38);
+* :mod:`~fem_poroib.fluid.kernels` -- the regularized delta kernels (Peskin 4-point, 3-point, cosine);
+* :mod:`~fem_poroib.fluid.transfer` -- spreading S (eq. 10) and interpolation S* (eq. 11) on the
+  replicated grid;
+* :mod:`~fem_poroib.fluid.distributed` -- the same on x-slabs of a distributed grid (mpi4py-fft);
+* :mod:`~fem_poroib.fluid.coupling` -- :class:`FluidCoupling`: grid + solver + transfer, by layout.
+"""
+
+from .coupling import GRID_LAYOUTS, FluidCoupling, choose_layout
+from .kernels import DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel
+from .stokes import BACKENDS, PeriodicGrid, StokesFFT, empty_grid, fftw_available
+from .transfer import Transfer
+
+__all__ = ["PeriodicGrid", "StokesFFT", "BACKENDS", "fftw_available", "empty_grid", "DeltaKernel", "KERNELS",
+           "DEFAULT_KERNEL", "get_kernel", "Transfer", "FluidCoupling", "GRID_LAYOUTS", "choose_layout"]

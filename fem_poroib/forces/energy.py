@@ -1,0 +1,109 @@
+"""Forces on a network as UFL derivatives of its strain energy.
+
+The network energy is (eqs. 19, 30)
+
+    E[X] = ∫_Γ W(A) ds,    A = ∂X/∂s = I + ∇q,
+
+and the nodal force (not force density) on node k is (eqs. 18, 31–32)
+
+    F̃_k = −∂E/∂X_k,
+
+which dolfinx assembles from ``−ufl.derivative(E, q, v)``: no stress is coded by hand.  The
+force density is ``F_k = F̃_k / dA_k`` (eq. 33).  A material is its strain energy density
+alone (:mod:`fem_poroib.forces.materials`).  For P1 elements A is constant on each cell, so
+W(A) is too and the one-point quadrature rule used by default integrates any W(A) exactly.
+"""
+
+from types import SimpleNamespace
+
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from .. import compat
+from ..errors import ParameterError, check, is_real
+
+__all__ = ["EnergyForce", "HyperelasticForce"]
+
+
+class EnergyForce:
+    """Nodal forces ``F̃ = −∂E/∂X`` of a UFL energy ``E[q]`` on a :class:`~fem_poroib.structures.Network`.
+
+    ``compute()`` assembles into a preallocated array and returns the owned nodal forces as an
+    (n_owned, d) view.  The energy form itself is compiled only if ``energy()`` is called.
+    """
+
+    def __init__(self, network, energy_ufl):
+        self.network = network
+        self.acts_on = network
+        self.energy_ufl = energy_ufl
+        q = network.q
+        self.force_ufl = -ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V))
+        self.force_form = compat.form(self.force_ufl)
+        self._energy_form = None
+        self._stiffness_form = None
+        self._work = fem.Function(network.V)
+        self._array = self._work.x.array
+        d = network.dim
+        self._owned = self._array[: network.n_owned * d].reshape(-1, d)
+        self._parallel = network.comm.size > 1
+
+    def compute(self):
+        """Nodal forces on the owned nodes, (n_owned, d); valid until the next call."""
+        self._array[:] = 0.0
+        compat.assemble_vector_into(self._array, self.force_form)
+        if self._parallel:
+            compat.scatter_reverse_add(self._work.x)
+        return self._owned
+
+    @property
+    def latest(self):
+        """The owned nodal forces of the last ``compute()`` (the same buffer it returned)."""
+        return self._owned
+
+    def stiffness_form(self):
+        """The energy's Hessian d²E/dq² as a compiled bilinear form (compiled on first use only)."""
+        if self._stiffness_form is None:
+            du = ufl.TrialFunction(self.network.V)
+            self._stiffness_form = compat.form(-ufl.derivative(self.force_ufl, self.network.q, du))
+        return self._stiffness_form
+
+    def energy(self):
+        """Total elastic energy E (collective)."""
+        if self._energy_form is None:
+            self._energy_form = compat.form(self.energy_ufl)
+        local = fem.assemble_scalar(self._energy_form)
+        return self.network.comm.allreduce(local, op=MPI.SUM)
+
+
+class HyperelasticForce(EnergyForce):
+    """The forces of a hyperelastic :class:`Material`: E = ∫_Γ W(A) ds (eq. 30)."""
+
+    def __init__(self, network, material, quadrature_degree=1):
+        check(quadrature_degree >= 0, "quadrature_degree", "must be >= 0", quadrature_degree)
+        self.material = material
+        self._values = dict(material.parameters)
+        if material.validate is not None:
+            material.validate(self._values, network.dim)
+        msh = network.mesh
+        self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
+        A = ufl.Identity(network.dim) + ufl.grad(network.q)
+        dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
+        if material.takes_parameters:
+            W = material.W(A, SimpleNamespace(**self.constants))
+        else:  # W(A): a density without named parameters
+            W = material.W(A)
+        super().__init__(network, W * dx)
+
+    def set_parameter(self, name, value):
+        """Change a parameter's value (checked like the material's own; no recompilation)."""
+        if name not in self.constants:
+            raise ParameterError("name", f"material {self.material.name!r} has parameters {sorted(self.constants)}", name)
+        check(is_real(value), name, "must be a finite number", value)
+        values = dict(self._values, **{name: float(value)})
+        if self.material.validate is not None:
+            self.material.validate(values, self.network.dim)
+        self._values = values
+        self.constants[name].value = value
+

@@ -1,0 +1,23 @@
+"""Time stepping: the integrators (a registry), their stability estimates, and the run loop.
+
+* :mod:`~fem_poroib.stepping.schemes` -- the :class:`Integrator` base, :func:`register`, the
+  explicit schemes (the paper's fractional step, Heun, RKC2);
+* :mod:`~fem_poroib.stepping.implicit` -- Newton on the energy's UFL Hessian and the implicit
+  schemes (backward Euler, SDIRK2);
+* :mod:`~fem_poroib.stepping.stability` -- spectral radii, the explicit limits;
+* :mod:`~fem_poroib.stepping.simulation` -- :class:`Simulation`, the loop, composed of
+  :mod:`~fem_poroib.stepping.control` (Δt), :mod:`~fem_poroib.stepping.guard` (checks),
+  :mod:`~fem_poroib.stepping.checkpointer`, :mod:`~fem_poroib.stepping.progress` and
+  :mod:`~fem_poroib.stepping.interrupts`.
+"""
+
+from . import implicit  # noqa: F401  (registers backward-euler and sdirk2 after the explicit schemes)
+from .implicit import COUPLINGS, SDIRK2, BackwardEuler, NetworkNewton, NewtonFailure
+from .schemes import (INTEGRATORS, FractionalStepEuler, Heun, Integrator, RungeKuttaChebyshev, get_integrator,
+                      nice_dt, register)
+from .simulation import Simulation
+from .stability import elastic_spectral_radius, spectral_radius, stable_dt, start_vector
+
+__all__ = ["INTEGRATORS", "Integrator", "register", "get_integrator", "nice_dt", "FractionalStepEuler", "Heun",
+           "RungeKuttaChebyshev", "BackwardEuler", "SDIRK2", "NetworkNewton", "NewtonFailure", "COUPLINGS",
+           "Simulation", "spectral_radius", "elastic_spectral_radius", "stable_dt", "start_vector"]

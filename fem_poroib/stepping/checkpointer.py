@@ -1,0 +1,57 @@
+"""Checkpoints of a run: where, how often, and what a run writes so that a restart continues exactly.
+
+A checkpoint holds the whole state (every structure's positions, :mod:`fem_poroib.io.checkpoint`)
+and the run's scalars: the step, the time, Δt and the clock's origin, the integrator's name and
+its own state (rkc2's stages), and the caller's ``metadata``.  The cadence is ``every`` steps or
+an ``interval`` of simulated time (turned into steps with the run's Δt, again after a restart).
+"""
+
+from ..errors import ParameterError, check, is_integer, is_real
+from ..io import checkpoint as checkpoints
+
+__all__ = ["Checkpointer"]
+
+_INTEGRATOR = "integrator__"  # the prefix of an integrator's own entries
+
+
+class Checkpointer:
+    """A run's checkpoint file, its cadence, the file its last good state goes to on failure."""
+
+    def __init__(self, path=None, every=0, interval=0.0, failure_path=None, metadata=None):
+        check(is_integer(every) and every >= 0, "checkpoint-every", "must be a whole number of steps >= 0", every)
+        check(is_real(interval) and interval >= 0, "checkpoint-every", "must be a finite simulated time >= 0",
+              interval)
+        check(not (every and interval), "checkpoint-every", "give steps or a simulated time, not both",
+              (every, interval))
+        check(not (every or interval) or path is not None, "checkpoint",
+              "a checkpoint file is needed to checkpoint every few steps", path)
+        self.path = path
+        self.failure_path = failure_path
+        self.metadata = dict(metadata or {})  # written into every checkpoint
+        self.interval = float(interval)
+        self.every = int(every)
+
+    def schedule(self, dt):
+        """Turn the interval into steps of ``dt`` (at the start, and after a restart)."""
+        if self.interval:
+            self.every = max(1, round(self.interval / dt))
+
+    def due(self, step):
+        return bool(self.every) and step % self.every == 0
+
+    def write(self, sim, path, **extra):
+        """Write the run's state to ``path`` (collective)."""
+        integrator = sim.integrator
+        scalars = dict(t=sim.t, steps=sim.step_count, integrator=integrator.name, **sim.control.state(),
+                       **{_INTEGRATOR + k: v for k, v in integrator.state().items()}, **self.metadata, **extra)
+        return checkpoints.save(sim.system, path, scalars)
+
+    def read(self, sim, path):
+        """Set the system's and the integrator's state from ``path``; returns its scalars (collective)."""
+        data, restore_system = checkpoints.load(sim.system, path)
+        if str(data["integrator"]) != sim.integrator.name:
+            raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
+                                 f"not {sim.integrator.name}", str(path))
+        restore_system()
+        sim.integrator.set_state({k[len(_INTEGRATOR):]: v for k, v in data.items() if k.startswith(_INTEGRATOR)})
+        return data

@@ -1,0 +1,66 @@
+"""The guard of a run: check the state, keep the last good one, restore it on failure.
+
+Every ``check_every`` steps (and before anything is written or handed back) the system's state
+is checked for NaN/Inf, inverted elements and points lost off the grid (collective).  A good
+state is kept; on failure the kept state is restored and :func:`blame` names the force term that
+grew most between it and the bad state.
+"""
+
+import math
+
+from ..errors import check, is_integer
+
+__all__ = ["Guard", "blame"]
+
+
+class Guard:
+    """The last checked good state of a system, and the check that replaces it."""
+
+    def __init__(self, system, check_every=1):
+        check(is_integer(check_every) and check_every >= 1, "check-every",
+              "must be a whole number of steps >= 1", check_every)
+        problem = system.state_check()
+        check(problem is None, "initial state", "structures must start finite, with no inverted element", problem)
+        self.system = system
+        self.every = int(check_every)
+        self.kept = system.copy_state()
+        self.kept_step = 0
+
+    def due(self, step):
+        return step - self.kept_step >= self.every
+
+    def check(self, step):
+        """Check the state at ``step`` (collective): None and keep it, or what is wrong."""
+        problem = self.system.state_check()
+        if problem is None:
+            self.keep(step)
+        return problem
+
+    def keep(self, step):
+        """Take the current state as the last good one, at ``step``."""
+        for saved, current in zip(self.kept, self.system.state_arrays()):
+            saved[:] = current
+        self.kept_step = step
+
+    def restore(self):
+        """Put the last good state back (collective); returns :func:`blame`'s phrase for the bad one."""
+        bad = self.system.force_sizes()
+        self.system.set_state(self.kept)
+        self.system.sync()
+        return blame(bad, self.system.force_sizes())
+
+
+def blame(bad, good):
+    """'; the force that grew most: ...' from the force sizes at the bad and the last good state."""
+    growth = {}
+    for label, size in bad.items():
+        before = good.get(label, 0.0)
+        growth[label] = math.inf if not math.isfinite(size) else size / before if before > 0 else \
+            (math.inf if size > 0 else 0.0)
+    if not growth or max(growth.values()) <= 1.0:
+        return ""
+    label = max(growth, key=lambda k: (growth[k], bad[k]))
+    size = bad[label]
+    how = "NaN/Inf" if not math.isfinite(size) else f"largest nodal force {size:.3g}, {growth[label]:.3g} times " \
+        "its value at the last good state"
+    return f"; the force that grew most: {label} ({how})"

@@ -1,0 +1,42 @@
+"""Progress lines of a long run: simulated time, steps per second and the time left (rank 0)."""
+
+from ..errors import check, is_real
+
+__all__ = ["Progress"]
+
+
+class Progress:
+    """Print a progress line every ``every`` wall seconds (0: never) on rank 0 of ``comm``."""
+
+    def __init__(self, every=0.0, t_end=None, comm=None):
+        check(is_real(every) and every >= 0, "progress",
+              "seconds between progress lines must be finite and >= 0 (0: none)", every)
+        check(t_end is None or (is_real(t_end) and t_end > 0), "t-end", "final time must be finite and > 0", t_end)
+        self.every = float(every)
+        self.t_end = t_end  # for the time left
+        self.rank = 0 if comm is None else comm.rank
+        self._mark = None  # (wall time, step) of the last line
+
+    def start(self, now, step):
+        if self._mark is None:
+            self._mark = (now, step)
+
+    def tick(self, now, step, t, dt):
+        if not self.every:
+            return
+        since, steps_then = self._mark
+        if now - since >= self.every:
+            self.line(now - since, step - steps_then, t, dt)
+            self._mark = (now, step)
+
+    def line(self, seconds, steps, t, dt):
+        if self.rank != 0 or steps <= 0:
+            return
+        rate = steps / seconds
+        line = f"t = {t:.6g}"
+        if self.t_end:
+            left = max(self.t_end - t, 0.0) / dt / rate
+            line += f" of {self.t_end:g} ({100 * t / self.t_end:.1f}%), {rate:.0f} steps/s, about {left:.0f} s left"
+        else:
+            line += f", {rate:.0f} steps/s"
+        print(line, flush=True)

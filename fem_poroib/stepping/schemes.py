@@ -1,0 +1,320 @@
+"""Time integrators: small classes in a registry, each declaring what it is.
+
+An integrator advances every body of a system by one step of size Δt, using only the system's
+``velocities()`` (dX/dt of eqs. 17, 54, 55), its owned states and the exact parts' hooks
+(``begin_step``, ``stage``, ``finish_step``).  Every scheme inherits :class:`Integrator` and
+declares its ``name``, ``citation``, ``order``, whether it is ``implicit``, and its
+``stability_limit(ρ)`` for a linear problem whose Jacobian has spectral radius ρ; it is
+registered by :func:`register`, which checks those declarations.  The run loop
+(:class:`~fem_poroib.stepping.simulation.Simulation`) owns the clock between steps, the checks
+and the checkpoints; a scheme sets the clock only to its stages' times inside a step.
+
+The explicit schemes are here; the implicit ones (Newton on the energy's UFL Hessian) are in
+:mod:`fem_poroib.stepping.implicit`.
+"""
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import ParameterError, check, is_integer
+
+__all__ = ["Integrator", "register", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "INTEGRATORS",
+           "get_integrator", "nice_dt"]
+
+INTEGRATORS = {}  # name -> class, in the order of registration (the command lines list them so)
+
+
+class Integrator:
+    """One step of a time-stepping scheme on a system (the base every scheme inherits).
+
+    Declared by each scheme: ``name`` (the registry key), ``citation``, ``order`` (of accuracy),
+    ``implicit`` and :meth:`stability_limit`.  Optional hooks, with defaults that do nothing:
+
+    * ``uses_spectral_radius`` / :meth:`prepare`: a scheme that chooses something from Δt ρ (the
+      stage count of rkc2) says so; the run loop then estimates ρ and calls ``prepare``;
+    * :meth:`state` / :meth:`set_state`: what a checkpoint must hold to continue bit for bit;
+    * :meth:`stats`: counters worth reporting (Newton iterations, ...);
+    * :meth:`label`: how a log line names the scheme; ``stages``: its stage count where that
+      varies (rkc2).
+    """
+
+    name = None
+    citation = None
+    order = None
+    implicit = False
+    uses_spectral_radius = False
+    stages = None  # the stage count where it follows from Δt ρ (rkc2), else None
+
+    def __init__(self, system):
+        self.system = system
+
+    def stability_limit(self, rho):
+        """The largest stable Δt for a linearisation of spectral radius ρ (math.inf: none)."""
+        raise NotImplementedError
+
+    def step(self, dt):
+        """Advance every body from the clock's time by Δt (the clock is left where it was)."""
+        raise NotImplementedError
+
+    def prepare(self, dt, rho):
+        """Choose what follows from Δt and ρ; True if something changed."""
+        return False
+
+    def state(self):
+        return {}
+
+    def set_state(self, data):
+        pass
+
+    def stats(self):
+        return {}
+
+    def label(self):
+        return self.name
+
+
+def register(cls):
+    """Class decorator: check a scheme's declarations and add it to :data:`INTEGRATORS`."""
+    for attr, ok in (("name", isinstance(cls.name, str) and cls.name),
+                     ("citation", isinstance(cls.citation, str) and cls.citation),
+                     ("order", is_integer(cls.order) and cls.order >= 1),
+                     ("implicit", isinstance(cls.implicit, bool))):
+        if not ok:
+            raise TypeError(f"integrator {cls.__name__} must declare {attr}")
+    for method in ("step", "stability_limit"):
+        if getattr(cls, method) is getattr(Integrator, method):
+            raise TypeError(f"integrator {cls.__name__} must define {method}()")
+    if cls.name in INTEGRATORS:
+        raise TypeError(f"integrator name {cls.name!r} is taken by {INTEGRATORS[cls.name].__name__}")
+    INTEGRATORS[cls.name] = cls
+    return cls
+
+
+@register
+class FractionalStepEuler(Integrator):
+    """The paper's fractional step (Sec. 2.4): forces → spread → Stokes → interpolate →
+    X^{n+1} = X^n + Δt (F/ξ + U), eq. (39); forward Euler, stable for Δt ρ < 2."""
+
+    name = "explicit-euler"
+    citation = "Strychalski, Copos, Lewis, Guy, J. Comput. Phys. 282 (2015), Sec. 2.4, eq. 39"
+    order = 1
+
+    def stability_limit(self, rho):
+        return 2.0 / rho
+
+    def step(self, dt):
+        self.system.apply(dt, self.system.velocities())
+
+
+@register
+class Heun(Integrator):
+    """Heun's method (explicit trapezoid, the two-stage strong-stability-preserving RK2):
+    X* = Xⁿ + Δt V(Xⁿ, tⁿ),  Xⁿ⁺¹ = Xⁿ + Δt/2 (V(Xⁿ, tⁿ) + V(X*, tⁿ⁺¹)).  Second order, two
+    evaluations per step, stable for Δt ρ ≤ 2 on a real negative spectrum (as explicit Euler)."""
+
+    name = "heun"
+    citation = "Shu & Osher, J. Comput. Phys. 77 (1988); Gottlieb, Shu & Tadmor, SIAM Rev. 43 (2001)"
+    order = 2
+
+    def stability_limit(self, rho):
+        return 2.0 / rho
+
+    def step(self, dt):
+        system = self.system
+        clock = system.clock
+        t0 = time.perf_counter()
+        X0 = [x.copy() for x in system.owned_states()]
+        system.begin_step()
+        system.timers["update"] += time.perf_counter() - t0
+        V0 = [v.copy() for v in system.velocities()]
+        t1 = time.perf_counter()
+        for x, v in zip(system.owned_states(), V0):
+            x += dt * v
+        system.sync()
+        t_start = clock.t
+        clock.t = t_start + dt
+        system.stage(dt)
+        system.timers["update"] += time.perf_counter() - t1
+        V1 = system.velocities()
+        t2 = time.perf_counter()
+        for x, x0, v0, v1 in zip(system.owned_states(), X0, V0, V1):
+            np.add(v0, v1, out=v0)
+            v0 *= 0.5 * dt
+            np.add(x0, v0, out=x)
+        system.sync()
+        clock.t = t_start
+        system.finish_step(dt)
+        system.timers["update"] += time.perf_counter() - t2
+
+
+def chebyshev(s, w):
+    """T_j(w), T_j'(w), T_j''(w) for j = 0..s (three-term recurrences)."""
+    T, dT, d2T = np.zeros(s + 1), np.zeros(s + 1), np.zeros(s + 1)
+    T[0], T[1], dT[1] = 1.0, w, 1.0
+    for j in range(2, s + 1):
+        T[j] = 2 * w * T[j - 1] - T[j - 2]
+        dT[j] = 2 * T[j - 1] + 2 * w * dT[j - 1] - dT[j - 2]
+        d2T[j] = 4 * dT[j - 1] + 2 * w * d2T[j - 1] - d2T[j - 2]
+    return T, dT, d2T
+
+
+def rkc_coefficients(s, damping=2.0 / 13.0):
+    """The s-stage second-order Runge–Kutta–Chebyshev scheme (Sommeijer, Shampine & Verwer 1998).
+
+    Returns (mu, nu, mu_t, gamma_t, c, beta): stage j (2 ≤ j ≤ s) is
+    Yⱼ = (1 − μⱼ − νⱼ) Y₀ + μⱼ Yⱼ₋₁ + νⱼ Yⱼ₋₂ + μ̃ⱼ Δt F(Yⱼ₋₁, tⁿ + cⱼ₋₁Δt) + γ̃ⱼ Δt F(Y₀, tⁿ),
+    Y₁ = Y₀ + μ̃₁ Δt F(Y₀, tⁿ); β is the length of the real stability interval [−β, 0]
+    (≈ 0.653 s² with the damping ε = 2/13).
+    """
+    check(is_integer(s) and s >= 2, "stages", "the second-order Chebyshev scheme needs at least 2 stages", s)
+    w0 = 1.0 + damping / s**2
+    T, dT, d2T = chebyshev(s, w0)
+    w1 = dT[s] / d2T[s]
+    b = np.empty(s + 1)
+    b[2:] = d2T[2:] / dT[2:] ** 2
+    b[0] = b[1] = b[2]
+    a = 1.0 - b * T
+    c = np.empty(s + 1)
+    c[2:] = w1 * d2T[2:] / dT[2:]
+    c[1] = c[2] / dT[2]
+    c[0] = 0.0
+    mu, nu, mu_t, gamma_t = (np.zeros(s + 1) for _ in range(4))
+    mu_t[1] = b[1] * w1
+    for j in range(2, s + 1):
+        mu[j] = 2 * w0 * b[j] / b[j - 1]
+        nu[j] = -b[j] / b[j - 2]
+        mu_t[j] = 2 * w1 * b[j] / b[j - 1]
+        gamma_t[j] = -a[j - 1] * mu_t[j]
+    return mu, nu, mu_t, gamma_t, c, (1.0 + w0) / w1
+
+
+@register
+class RungeKuttaChebyshev(Integrator):
+    """Second-order Runge–Kutta–Chebyshev (RKC2): an explicit scheme whose real stability interval
+    grows as the square of its stage count, for stiff dissipative problems.
+
+    The linearised poroelastic system has a real non-positive spectrum (mobility times stiffness:
+    the drags and the Stokes operator S*GS are symmetric positive semi-definite, the stiffness is
+    the energy's Hessian), which is the case these schemes are built for: with s stages a step may
+    be ≈ 0.65 s² / ρ long for s force evaluations, against 2/ρ for one with explicit Euler.  The
+    stage count follows from Δt and the spectral radius ρ (``prepare``), with a margin, unless
+    given.  Exact parts (adhesion points) are advanced once per step over the bodies' motion from
+    the step's start to its end, as with explicit Euler.
+    """
+
+    name = "rkc2"
+    citation = "Sommeijer, Shampine & Verwer, J. Comput. Appl. Math. 88 (1998); Verwer, J. Comput. Phys. 201 (2004)"
+    order = 2
+    uses_spectral_radius = True
+    margin = 0.8  # the stages give Δt ρ ≤ margin · β(s)
+
+    def __init__(self, system, stages=None, damping=2.0 / 13.0):
+        super().__init__(system)
+        self.damping = damping
+        self.stages = None
+        self.fixed = stages is not None  # given stages are kept; else they follow Δt ρ
+        if stages is not None:
+            self.set_stages(stages)
+
+    def set_stages(self, s):
+        self.mu, self.nu, self.mu_t, self.gamma_t, self.c, self.beta = rkc_coefficients(s, self.damping)
+        self.stages = int(s)
+
+    def stages_for(self, dt, rho):
+        """The fewest stages (≥ 2) whose stability interval covers Δt ρ with the margin."""
+        need = dt * rho / self.margin
+        s = max(2, math.ceil(math.sqrt(need / 0.65)) - 1)
+        while rkc_coefficients(s, self.damping)[-1] < need:
+            s += 1
+        return s
+
+    def prepare(self, dt, rho):
+        """Choose the stages for Δt and ρ (unless given at construction); True if they changed."""
+        if self.fixed:
+            return False
+        s = self.stages_for(dt, rho)
+        if s == self.stages:
+            return False
+        self.set_stages(s)
+        return True
+
+    def state(self):
+        """What a checkpoint must hold to continue identically: the stage count."""
+        return {"stages": self.stages}
+
+    def set_state(self, data):
+        if "stages" in data:
+            self.set_stages(int(data["stages"]))
+
+    def label(self):
+        return f"{self.name} ({self.stages} stages)"
+
+    def stability_limit(self, rho):
+        check(self.stages is not None, "dt", "rkc2 takes its stage count from the time step: give dt (or stages)",
+              None)
+        return self.beta / rho
+
+    def step(self, dt):
+        check(self.stages is not None, "stages", "rkc2 has no stage count yet (Simulation calls prepare)", None)
+        system = self.system
+        clock = system.clock
+        timers = system.timers
+        t_start = clock.t
+        tick = time.perf_counter()
+        states = system.owned_states()
+        Y0 = [x.copy() for x in states]
+        system.begin_step()
+        timers["update"] += time.perf_counter() - tick
+        F0 = [v.copy() for v in system.velocities()]
+        tick = time.perf_counter()
+        prev2 = [y.copy() for y in Y0]  # Yⱼ₋₂
+        prev1 = [y0 + (self.mu_t[1] * dt) * f0 for y0, f0 in zip(Y0, F0)]  # Yⱼ₋₁ = Y₁
+        for x, y in zip(states, prev1):
+            x[:] = y
+        system.sync()
+        timers["update"] += time.perf_counter() - tick
+        for j in range(2, self.stages + 1):
+            clock.t = t_start + self.c[j - 1] * dt
+            system.stage(self.c[j - 1] * dt)
+            F = system.velocities()
+            tick = time.perf_counter()
+            mu, nu = self.mu[j], self.nu[j]
+            a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
+            for i, x in enumerate(states):
+                new = prev2[i]  # overwritten with Yⱼ
+                new *= nu
+                new += mu * prev1[i]
+                new += a0 * Y0[i]
+                new += b1 * F[i]
+                new += b2 * F0[i]
+                prev2[i], prev1[i] = prev1[i], new
+                x[:] = new
+            system.sync()
+            timers["update"] += time.perf_counter() - tick
+        clock.t = t_start
+        system.finish_step(dt)
+
+
+def get_integrator(name):
+    """The integrator class registered as ``name``."""
+    if name not in INTEGRATORS:
+        raise ParameterError("integrator", f"must be one of {', '.join(INTEGRATORS)}", name)
+    return INTEGRATORS[name]
+
+
+def nice_dt(dt_max):
+    """The largest value of the form {1, 1.25, 2, 2.5, 4, 5, 8}·10^k not above ``dt_max``.
+
+    A thousand times its decade is a whole number of such steps (8·10^k · 125 = 10^(k+3)), so
+    report times that are round numbers are whole numbers of steps; and rounding-level
+    differences in the estimate (serial against parallel runs) change the choice only if the
+    estimate sits within rounding of one of these values.  At most a factor 1.6 below ``dt_max``.
+    """
+    check(dt_max > 0 and math.isfinite(dt_max), "dt", "estimated stable time step must be finite and > 0", dt_max)
+    k = math.floor(math.log10(dt_max))
+    for m in (8.0, 5.0, 4.0, 2.5, 2.0, 1.25):
+        if m * 10.0**k <= dt_max * (1 + 1e-12):
+            return m * 10.0**k
+    return 10.0**k  # 1·10^k <= dt_max by the choice of k

@@ -1,0 +1,232 @@
+"""The run loop: advance a system with an integrator.
+
+:class:`Simulation` is the loop and its clock; each of its other concerns is a small object of
+its own, built and validated once at construction:
+
+* :class:`~fem_poroib.stepping.control.StepControl` (``control``): Δt (given or automatic), its
+  adaptation, rkc2's stages, the initial layer, the time of every step;
+* :class:`~fem_poroib.stepping.guard.Guard` (``guard``): the state checks, the last good state,
+  the restore on failure;
+* :class:`~fem_poroib.stepping.checkpointer.Checkpointer` (``checkpoints``): the checkpoint file,
+  its cadence, the failure file;
+* :class:`~fem_poroib.stepping.progress.Progress` and
+  :class:`~fem_poroib.stepping.interrupts.Interrupts`.
+
+One step, in order: set the clock, take an initial-layer step or (after adapting Δt when due)
+the integrator's step, count it, check the state when due (and always before anything is
+written or handed back), write a checkpoint when due, stop on an interrupt, print progress.
+A failed check restores the last good state, writes it to the failure file and raises an
+:class:`~fem_poroib.errors.InstabilityError` naming the step, the force that grew most and the
+largest stable Δt estimated at the last good state.  Checkpoints hold the whole state, and
+:meth:`Simulation.restore` continues from one exactly as if the run had not stopped.
+"""
+
+import contextlib
+import math
+import time
+
+from ..errors import InstabilityError, Interrupted, check
+from .checkpointer import Checkpointer
+from .control import StepControl
+from .guard import Guard
+from .implicit import NewtonFailure
+from .interrupts import Interrupts
+from .progress import Progress
+from .schemes import Integrator, get_integrator
+
+__all__ = ["Simulation"]
+
+
+def make_integrator(integrator, system):
+    """An integrator object from a registered name, a class, or an object (returned as is)."""
+    if isinstance(integrator, str):
+        integrator = get_integrator(integrator)
+    return integrator(system) if isinstance(integrator, type) and issubclass(integrator, Integrator) else integrator
+
+
+class Simulation:
+    """Advance ``system`` with ``integrator`` (a registered name, a class or an object) by steps of ``dt``.
+
+    ``dt=None`` takes a round value below ``safety`` times the integrator's stability limit
+    (explicit schemes only).  ``checkpoint_every`` (steps) or ``checkpoint_interval`` (simulated
+    time) write ``checkpoint_path`` periodically; ``failure_path`` receives the last good state of
+    a failed run.  ``.npz`` checkpoints are gathered on rank 0, ``.ckpt`` folders are written by
+    every rank (:mod:`fem_poroib.io.checkpoint`); both atomically.
+    """
+
+    def __init__(self, system, integrator="explicit-euler", dt=None, *, safety=0.5, adapt_every=0.0,
+                 initial_layer=0.0, check_every=1, failure_path=None, checkpoint_path=None, checkpoint_every=0,
+                 checkpoint_interval=0.0, metadata=None, progress_every=0.0, t_end=None):
+        self.system = system
+        self.checkpoints = Checkpointer(checkpoint_path, checkpoint_every, checkpoint_interval, failure_path, metadata)
+        self.progress = Progress(progress_every, t_end, system.comm)
+        self.guard = Guard(system, check_every)
+        self.integrator = make_integrator(integrator, system)
+        self.control = StepControl(system, self.integrator, dt, safety, adapt_every, initial_layer)
+        self.checkpoints.schedule(self.control.dt)
+        self.interrupts = Interrupts(system.comm)
+        self.step_count = 0
+        self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
+        self.wall = 0.0  # seconds in the stepping loop (checkpoint writes and failure reports excluded)
+        self._tick = None
+        self.warm_up()
+
+    # --- the clock ----------------------------------------------------------------------------
+    @property
+    def t(self):
+        return self.control.time(self.step_count)
+
+    @property
+    def dt(self):
+        return self.control.dt
+
+    @property
+    def rho(self):
+        return self.control.rho
+
+    @property
+    def dt_stable(self):
+        return self.control.dt_stable
+
+    @property
+    def dt_changes(self):
+        return self.control.changes
+
+    @property
+    def t_end(self):
+        return self.progress.t_end
+
+    def stable_dt(self):
+        """The integrator's stability limit at the current state."""
+        return self.control.stable_dt()
+
+    def warm_up(self):
+        """Compile and touch every kernel of a step once, outside the timed loop; the state is unchanged."""
+        self.system.velocities()
+        self.system.state_check()
+        self.system.reset_timers()
+
+    def ms_per_step(self):
+        """Milliseconds per step in each phase of the system's timers, over the steps this object took."""
+        return {k: 1e3 * v / max(self.steps_run, 1) for k, v in self.system.timers.items()}
+
+    # --- stepping -----------------------------------------------------------------------------
+    def advance(self, n_steps, _until_dt_changes=False):
+        """Take ``n_steps`` steps (with ``_until_dt_changes``, stop early where the adapted Δt changes)."""
+        self._tick = time.perf_counter()
+        self.progress.start(self._tick, self.step_count)
+        n_steps = int(n_steps)
+        try:
+            for i in range(n_steps):
+                if not self._step(last=i == n_steps - 1, stop_if_dt_changes=_until_dt_changes):
+                    break
+        finally:
+            self.system.clock.t = self.t
+            self.wall += time.perf_counter() - self._tick
+
+    def advance_to(self, t_target):
+        """Step to the step nearest ``t_target`` (``t`` says where the run is)."""
+        n = round((t_target - self.t) / self.dt)
+        check(n >= 0, "t", f"target time must not be before the current time {self.t}", t_target)
+        while n > 0:
+            self.advance(n, _until_dt_changes=True)
+            n = round((t_target - self.t) / self.dt)
+
+    def _step(self, last, stop_if_dt_changes):
+        """One step of the loop; False if it stopped before stepping because Δt changed."""
+        control = self.control
+        t = control.time(self.step_count)
+        self.system.clock.t = t
+        if control.in_layer(t):
+            control.layer_step()
+        else:
+            if control.adapt_due(self.step_count):
+                if self.guard.kept_step != self.step_count:  # adapt from a checked state only
+                    self._check()
+                if control.adapt(self.step_count) and stop_if_dt_changes:
+                    return False  # advance_to recounts the steps left with the new dt
+            try:
+                self.integrator.step(control.dt)
+            except NewtonFailure as exc:  # raised on every rank together (its norms are global)
+                self.step_count += 1
+                self._fail(str(exc))
+        self.step_count += 1
+        self.steps_run += 1
+        checkpoint_due = self.checkpoints.due(self.step_count)
+        interrupted = self.interrupts.agreed(self.step_count)
+        if self.guard.due(self.step_count) or last or checkpoint_due or interrupted:
+            self._check()  # nothing unchecked is ever written or handed back
+        if checkpoint_due:
+            with self._not_stepping():
+                self.checkpoint(self.checkpoints.path)
+        if interrupted:
+            self._stop_interrupted()
+        self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
+        return True
+
+    def _check(self):
+        problem = self.guard.check(self.step_count)
+        if problem is not None:
+            self._fail(problem)
+
+    @contextlib.contextmanager
+    def _not_stepping(self):
+        """Time spent in this block (writing, reporting) is kept out of ``wall``."""
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._tick += time.perf_counter() - start
+
+    # --- interrupts ---------------------------------------------------------------------------
+    def interruptible(self):
+        """Within this block SIGINT stops the run cleanly at the next common check (every few steps)."""
+        return self.interrupts.catching()
+
+    def _stop_interrupted(self):
+        with self._not_stepping():
+            path = self.checkpoints.path or self.checkpoints.failure_path
+            if path is not None:
+                self.checkpoint(path)
+        raise Interrupted(f"interrupted at step {self.step_count} (t = {self.t:.6g}); "
+                          + (f"checkpoint written to {path}" if path else "no checkpoint file given"))
+
+    # --- checkpoints --------------------------------------------------------------------------
+    def checkpoint(self, path, **extra):
+        """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank."""
+        return self.checkpoints.write(self, path, **extra)
+
+    def restore(self, path):
+        """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks)."""
+        data = self.checkpoints.read(self, path)
+        self.control.set_state(data)
+        self.step_count = int(data["steps"])
+        self.checkpoints.schedule(self.control.dt)
+        self.system.clock.t = self.t
+        self.guard.keep(self.step_count)
+
+    # --- failure ------------------------------------------------------------------------------
+    def _fail(self, what):
+        with self._not_stepping():
+            bad_step, bad_t = self.step_count, self.t
+            first_unchecked = self.guard.kept_step + 1
+            culprit = self.guard.restore()
+            self.step_count = self.guard.kept_step
+            where = "not written (no output file given)"
+            if self.checkpoints.failure_path is not None:
+                self.checkpoint(self.checkpoints.failure_path)
+                where = str(self.checkpoints.failure_path)
+            try:
+                limit = self.stable_dt()
+                dt_est = f"{limit:.3g}" if math.isfinite(limit) else \
+                    "none from the network (implicit); the explicit fluid part is not estimated"
+            except Exception:  # the last good state may itself be nearly singular
+                dt_est = "unknown"
+        raise InstabilityError(
+            f"unstable at step {bad_step} (t = {bad_t:.6g})"
+            + (f" (found by the check every {self.guard.every} steps; step {first_unchecked - 1} was the last "
+               "checked good one)" if bad_step > first_unchecked else "")
+            + f": {what}{culprit}; likely cause: time step dt = {self.dt:.3g} "
+            f"above the stability limit (estimated largest stable dt at the last good state: {dt_est}) "
+            f"or a force too large for the mesh; last good state (step {self.step_count}, t = {self.t:.6g}): {where}"
+        )
