@@ -11,6 +11,7 @@ import inspect
 import numpy as np
 import ufl
 import dolfinx
+import dolfinx.fem.petsc
 from dolfinx import fem
 from dolfinx.io import gmshio
 
@@ -131,15 +132,11 @@ def create_mesh(comm, cells, x, gdim):
 
 def create_matrix(compiled_form):
     """A PETSc matrix with the sparsity of a bilinear form (``dolfinx.fem.petsc.create_matrix`` in both)."""
-    import dolfinx.fem.petsc
-
     return dolfinx.fem.petsc.create_matrix(compiled_form)
 
 
 def assemble_matrix_into(A, compiled_form):
     """Zero ``A`` and assemble a bilinear form into it (no boundary conditions); ``A`` is assembled after."""
-    import dolfinx.fem.petsc
-
     A.zeroEntries()
     dolfinx.fem.petsc.assemble_matrix(A, compiled_form)
     A.assemble()

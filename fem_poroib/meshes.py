@@ -173,20 +173,23 @@ def jiggled(msh, fraction=0.3, seed=0):
     return out
 
 
-def min_angle_degrees(msh):
-    """The smallest interior angle of the mesh's triangles, in degrees (collective; 2-D)."""
-    tdim = msh.topology.dim
-    nc = msh.topology.index_map(tdim).size_local
-    x = msh.geometry.x[:, : msh.geometry.dim]
-    c = compat.geometry_dofmap(msh)[:nc]
+def smallest_angle(x, cells):
+    """The smallest interior angle, in degrees, of the triangles ``cells`` (rows of 3 indices into x); 180 if none."""
     worst = 180.0
     for k in range(3):
-        a, b, o = x[c[:, k]], x[c[:, (k + 1) % 3]], x[c[:, (k + 2) % 3]]
+        a, b, o = x[cells[:, k]], x[cells[:, (k + 1) % 3]], x[cells[:, (k + 2) % 3]]
         u, v = b - a, o - a
         cos = np.sum(u * v, axis=1) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
         if len(cos):
             worst = min(worst, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).min()))
-    return msh.comm.allreduce(worst, op=MPI.MIN)
+    return worst
+
+
+def min_angle_degrees(msh):
+    """The smallest interior angle of the mesh's triangles, in degrees (collective; 2-D)."""
+    nc = msh.topology.index_map(msh.topology.dim).size_local
+    x = msh.geometry.x[:, : msh.geometry.dim]
+    return msh.comm.allreduce(smallest_angle(x, compat.geometry_dofmap(msh)[:nc]), op=MPI.MIN)
 
 
 def cell(comm=MPI.COMM_WORLD, R=9.99, center=(15.0, 15.0), boundary_points=267, h=None):

@@ -43,6 +43,8 @@ from scipy import special
 from scipy.linalg import lapack
 from scipy.optimize import brentq
 
+from mpi4py import MPI
+
 from .errors import check, is_integer, is_real  # check raises a ParameterError naming the parameter
 
 __all__ = [
@@ -457,8 +459,6 @@ def normalized_errors(q_num, q_ref, dA, q_max, comm=None):
     sums = np.array([np.sum(e2 * w), np.sum(w)])
     emax = float(e2.max()) if e2.size else 0.0
     if comm is not None and comm.size > 1:
-        from mpi4py import MPI
-
         sums = comm.allreduce(sums, op=MPI.SUM)
         emax = comm.allreduce(emax, op=MPI.MAX)
     check(np.all(w >= 0) and sums[1] > 0, "dA", "weights must be >= 0 with a positive sum")

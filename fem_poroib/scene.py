@@ -43,7 +43,14 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from . import meshes
 from .errors import ParameterError, check, is_integer, is_real
+from .fluid import GRID_LAYOUTS, KERNELS, FluidCoupling
+from .forces import ELASTICITY_MODELS, ActiveContraction, Adhesions, CurveTension, Links, elastic_force
+from .forces.adhesion import FRAMES, UPDATES
+from .stepping import INTEGRATORS
+from .structures import Curve, Network
+from .system import Body, Clock, ImmersedSystem
 
 __all__ = ["FluidSpec", "CurveSpec", "NetworkSpec", "LinkSpec", "TimeSpec", "Scene", "load_scene", "dump_scene",
            "build", "describe", "Built"]
@@ -81,11 +88,7 @@ class FluidSpec:
               "must be an even integer in [8, 4096]", self.N)
         _positive("fluid.L", self.L)
         _positive("fluid.mu", self.mu)
-        from .fluid.kernels import KERNELS
-
         check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
-        from .fluid import GRID_LAYOUTS
-
         check(self.layout in ("auto",) + GRID_LAYOUTS, "fluid.layout", f"must be one of auto, {', '.join(GRID_LAYOUTS)}",
               self.layout)
 
@@ -178,8 +181,6 @@ class NetworkSpec:
             _positive(f"{key}.length", self.length)
             _positive(f"{key}.width", self.width)
             check(self.length >= self.width, f"{key}.length", f"must be >= width {self.width}", self.length)
-        from .forces import ELASTICITY_MODELS
-
         check(self.model in ELASTICITY_MODELS, f"{key}.model", f"must be one of {', '.join(ELASTICITY_MODELS)}",
               self.model)
         _positive(f"{key}.mu_E", self.mu_E)
@@ -206,8 +207,6 @@ class AdhesionSpec:
     update: str = "exact"
 
     def __post_init__(self):
-        from .forces.adhesion import FRAMES, UPDATES
-
         key = f"adhesions.{self.name}"
         _positive(f"{key}.k", self.k)
         _positive(f"{key}.A", self.A, allow_zero=True)
@@ -244,8 +243,6 @@ class TimeSpec:
     adapt_every: float = 0.0  # simulated time between re-estimates of ρ: rkc2's stages, an auto dt (0: once)
 
     def __post_init__(self):
-        from .stepping import INTEGRATORS
-
         _positive("time.t_end", self.t_end)
         _positive("time.initial_layer", self.initial_layer, allow_zero=True)
         _positive("time.adapt_every", self.adapt_every, allow_zero=True)
@@ -271,7 +268,7 @@ class Scene:
     adhesions: tuple = ()
 
     def __post_init__(self):
-        names = [c.name for c in self.curves] + [n.name for n in self.networks]
+        names = self.structure_names()
         check(len(names) > 0, "scene", "needs at least one curve or network", self.name)
         check(len(set(names + [a.name for a in self.adhesions])) == len(names) + len(self.adhesions), "scene",
               "structure and adhesion names must be distinct", names + [a.name for a in self.adhesions])
@@ -292,6 +289,7 @@ class Scene:
                 check(c.drag is not None, f"curves.{c.name}.motion", "a scene without fluid needs a drag", c.motion)
 
     def structure_names(self):
+        """The names of the scene's curves and networks (the bodies), curves first."""
         return [c.name for c in self.curves] + [n.name for n in self.networks]
 
 
@@ -421,8 +419,6 @@ class Built:
 
 
 def _link_pairs(spec, a, b, comm):
-    from .structures import Curve
-
     def points(struct):
         if isinstance(struct, Curve):
             return struct.s, np.arange(struct.n)
@@ -447,12 +443,6 @@ def _link_pairs(spec, a, b, comm):
 
 def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     """Create the structures, forces, fluid and system a scene lists, and nothing else (collective)."""
-    from . import meshes
-    from .forces import ActiveContraction, CurveTension, Links, elastic_force
-    from .structures import Curve, Network
-    from .forces.adhesion import Adhesions
-    from .system import Body, Clock, ImmersedSystem
-    from .fluid import FluidCoupling
 
     structures, bodies, forces = {}, [], []
     clock = Clock()
@@ -545,7 +535,7 @@ def describe(built):
     lines = []
     for b in system.bodies:
         s = b.structure
-        kind = "network" if hasattr(s, "mesh") else "curve"
+        kind = "network" if isinstance(s, Network) else "curve"
         size = s.n_global if kind == "network" else s.n
         motion = "moves with the fluid" if b.drag is None else f"drag {b.drag:g}"
         lines.append(f"{kind} {b.name}: {size} points, {motion}")
@@ -553,12 +543,11 @@ def describe(built):
         lines.append(f"adhesion points {e.name}: one under each node of {e.network.name}, k = {e.k:g}, "
                      f"{e.update} update, wave in the {e.frame} frame")
     for term in system.forces:
-        target = getattr(term, "acts_on", None)
         what = type(term).__name__
-        if target is None:
+        if term.acts_on is None:
             lines.append(f"force {what}: {term.n_links} links ({len(term.ia)} on this rank)")
         else:
-            lines.append(f"force {what} on {getattr(target, 'name', 'network')}")
+            lines.append(f"force {what} on {term.acts_on.name}")
     if system.fluid is None:
         lines.append("no fluid: no grid, no Stokes solver")
     else:

@@ -12,6 +12,7 @@ works on owned nodes only, so every node is spread and updated exactly once.
 """
 
 import math
+from typing import Protocol
 
 import numba
 import numpy as np
@@ -21,9 +22,60 @@ from mpi4py import MPI
 
 from . import compat
 from .errors import ParameterError, check, is_integer, is_real
-from .meshes import signed_volumes
+from .meshes import signed_volumes, smallest_angle
 
-__all__ = ["Network", "Curve"]
+__all__ = ["Structure", "Network", "Curve"]
+
+
+class Structure(Protocol):
+    """What the immersed system asks of every structure it moves (:class:`Network`, :class:`Curve`).
+
+    A structure's *owned* points are the ones this rank moves; ``local_state`` is every array a
+    step changes (a network's owned and ghost displacements).  A ``distributed`` structure is
+    split among the ranks (each checkpoint file holds a rank's part, :meth:`rank_state`); a
+    replicated one is held whole by every rank, which move their copies identically, and enters
+    the grid and the global norms from rank 0 only (``spreads``, ``counts_in_norms``).
+    """
+
+    name: str
+    comm: object
+    dim: int
+    n_owned: int
+    s: np.ndarray  # reference positions of the owned points, (n_owned, dim)
+    spreads: bool
+    counts_in_norms: bool
+    distributed: bool
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Quadrature weight of each owned point (area dA or arclength ds)."""
+
+    @property
+    def owned_state(self) -> np.ndarray:
+        """The (n_owned, dim) array this rank updates, as a view."""
+
+    @property
+    def local_state(self) -> np.ndarray:
+        """Every array a step changes, as a view."""
+
+    @property
+    def spacing(self) -> float:
+        """A typical point spacing (the finite-difference scale of the stability estimate)."""
+
+    def sync(self) -> None:
+        """Bring ghost copies up to date after the owned state was written."""
+
+    def positions_into(self, out: np.ndarray) -> np.ndarray:
+        """Current positions of the owned points into ``out`` (n_owned, dim); returns ``out``."""
+
+    def state_check(self):
+        """None if the state is usable, else what is wrong (collective)."""
+
+    def gather_state(self):
+        """The whole state for a gathered checkpoint, on rank 0 (None elsewhere; collective)."""
+
+    def restore_state(self, data, name=None, whole=True) -> None:
+        """Set the state from a checkpoint's arrays (collective)."""
 
 
 class Network:
@@ -70,9 +122,11 @@ class Network:
         work.x.scatter_forward()
         return np.ascontiguousarray(work.x.array[: self.n_local * self.dim : self.dim])
 
-    # --- what the immersed system asks of every structure ---------------------------------
+    # --- what the immersed system asks of every structure (Structure) --------------------
+    name = "network"  # a scene names each of its networks
     spreads = True  # every owned node is spread once, by its owner
     counts_in_norms = True
+    distributed = True  # each rank owns part of the nodes
 
     @property
     def weights(self):
@@ -222,14 +276,7 @@ class Network:
         n = self.comm.allreduce(lengths.size)
         mean = self.comm.allreduce(lengths.sum()) / n
         var = self.comm.allreduce(((lengths - mean) ** 2).sum()) / n
-        angle = 180.0
-        if self.dim == 2:
-            for k in range(3):
-                a = x[c[:, (k + 1) % 3]] - x[c[:, k]]
-                b = x[c[:, (k + 2) % 3]] - x[c[:, k]]
-                cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
-                angle = min(angle, float(np.degrees(np.arccos(np.clip(cos, -1, 1))).min()))
-        angle = self.comm.allreduce(angle, op=MPI.MIN)
+        angle = self.comm.allreduce(smallest_angle(x, c) if self.dim == 2 else 180.0, op=MPI.MIN)
         return {"edge_mean": mean, "edge_cv": np.sqrt(var) / mean, "min_angle_deg": angle}
 
 
@@ -294,7 +341,9 @@ class Curve:
         self.counts_in_norms = comm.rank == 0
         self.n_owned = self.n  # every rank moves its copy
 
-    # --- what the immersed system asks of every structure ---------------------------------
+    # --- what the immersed system asks of every structure (Structure) --------------------
+    distributed = False  # every rank holds the whole curve
+
     @property
     def weights(self):
         return self.ds

@@ -38,18 +38,65 @@ Phase timings (``timers``) are accumulated on every evaluation.
 """
 
 import contextlib
-import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Optional, Protocol, Union
 
 import numpy as np
 from mpi4py import MPI
 
 from .errors import ParameterError, check, is_real
+from .structures import Structure
 
-__all__ = ["Body", "Clock", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
+__all__ = ["ForceTerm", "ExactPart", "Body", "Clock", "ImmersedSystem", "PoroelasticSystem", "PHASES"]
 
 PHASES = ("force", "spread", "stokes", "interpolate", "update")
+
+
+class ForceTerm(Protocol):
+    """A force on the structures (:mod:`fem_poroib.forces`).
+
+    ``acts_on`` is the structure whose points it pushes, and ``compute()`` returns their nodal
+    forces F̃ (n_owned, d); a term between two structures (links) has ``acts_on = None`` and
+    returns a mapping {structure: nodal forces}.  The arrays are valid until the next call.
+    """
+
+    acts_on: Optional[Structure]
+
+    def compute(self) -> Union[np.ndarray, Mapping]:
+        ...
+
+
+class ExactPart(Protocol):
+    """A part of the scene updated exactly over each step, given the bodies' motion (the adhesion
+    points of :mod:`fem_poroib.forces.adhesion`); it carries state like a structure but never enters
+    the grid.  ``t`` is the step's start; ``tau`` a stage's time into the step."""
+
+    name: str
+    distributed: bool
+
+    @property
+    def local_state(self) -> np.ndarray:
+        ...
+
+    def begin_step(self) -> None:
+        ...
+
+    def stage(self, tau: float, t: float) -> None:
+        ...
+
+    def finish_step(self, dt: float, t: float) -> None:
+        ...
+
+    def state_check(self):
+        ...
+
+    def gather_state(self):
+        ...
+
+    def restore_state(self, data, name=None, whole=True) -> None:
+        ...
 
 
 @dataclass
@@ -70,20 +117,14 @@ class Body:
     def __post_init__(self):
         check(self.drag is None or (is_real(self.drag) and self.drag > 0), "drag",
               "drag coefficient must be finite and > 0 (or None: moves with the fluid)", self.drag)
-        self.name = self.name or getattr(self.structure, "name", None) or "network"
-
-
-def state_prefix(name):
-    """The prefix of a part's arrays in a checkpoint: none for a body called "network" (the demos'
-    ``--save`` keys), ``name__`` for any other."""
-    return "" if name == "network" else f"{name}__"
+        self.name = self.name or self.structure.name
 
 
 class ImmersedSystem:
     """Bodies + force terms (+ fluid): evaluates every body's velocity at the current state.
 
-    A force term has ``compute()`` returning the nodal forces on one structure (its ``acts_on``) or
-    a dict {structure: nodal forces} (links between two structures).
+    ``bodies`` are :class:`Body` objects, ``forces`` :class:`ForceTerm` objects, ``exact``
+    :class:`ExactPart` objects, ``fluid`` a :class:`~fem_poroib.fluid.FluidCoupling` or None.
     """
 
     def __init__(self, bodies, forces, fluid=None, comm=None, exact=(), clock=None, background=None):
@@ -110,8 +151,7 @@ class ImmersedSystem:
                 raise ParameterError("comm", "the fluid coupling and the structures must share one communicator")
         self._index = {id(b.structure): i for i, b in enumerate(self.bodies)}
         for term in self.forces:
-            target = getattr(term, "acts_on", None)
-            if target is not None and id(target) not in self._index:
+            if term.acts_on is not None and id(term.acts_on) not in self._index:
                 raise ParameterError("forces", f"a {type(term).__name__} acts on a structure the system does not have")
         d = self.bodies[0].structure.dim
         sizes = [b.structure.n_owned for b in self.bodies]
@@ -269,27 +309,6 @@ class ImmersedSystem:
         for a, arr in zip(self.state_arrays(), saved):
             a[:] = arr
 
-    def force_sizes(self):
-        """{label: largest nodal force} of every force term at the current state (collective; NaN
-        counts as infinite): what ``Simulation`` compares to name the force that blew up."""
-        names = {id(b.structure): b.name for b in self.bodies}
-        sizes = {}
-        for k, term in enumerate(self.forces):
-            try:
-                with np.errstate(all="ignore"):
-                    result = term.compute()
-                    arrays = result.values() if isinstance(result, dict) else [result]
-                    local = max((float(np.max(np.abs(a))) if a.size else 0.0 for a in arrays), default=0.0)
-            except (FloatingPointError, ValueError, ZeroDivisionError):
-                local = math.inf
-            local = math.inf if local != local else local
-            target = getattr(term, "acts_on", None)
-            label = f"{type(term).__name__}" + (f" on {names.get(id(target), '?')}" if target is not None else "")
-            if label in sizes:
-                label += f" #{k}"
-            sizes[label] = self.comm.allreduce(local, op=MPI.MAX) if self.comm.size > 1 else local
-        return sizes
-
     def state_check(self):
         """None if every structure is usable, else what is wrong (collective)."""
         if self.fluid is not None:
@@ -304,31 +323,6 @@ class ImmersedSystem:
             if problem is not None:
                 return problem if name in problem else f"{name}: {problem}"
         return None
-
-    def gather_state(self):
-        """Every body's state for a checkpoint, gathered on rank 0 (None elsewhere; collective).
-
-        A network body called "network" keeps the keys of the demos' ``--save`` files (``s``, ``q``,
-        ``dA``, ``ids``); any other body's arrays are prefixed with its name and ``__``.
-        """
-        state = {}
-        for name, part in self.named_parts():
-            gathered = part.gather_state()
-            if gathered is None:
-                continue
-            prefix = state_prefix(name)
-            state.update({prefix + k: v for k, v in gathered.items()})
-        return state if self.comm.rank == 0 else None
-
-    def restore_state(self, data, whole=True):
-        """Set every body's state from a gathered checkpoint dict (on every rank; collective).
-
-        With ``whole=False`` the distributed parts hold only this rank's nodes (a per-rank checkpoint).
-        """
-        for name, part in self.named_parts():
-            prefix = state_prefix(name)
-            part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
-                               whole=whole)
 
     def named_parts(self):
         """(name, structure or exact part) of everything that carries state, bodies first."""

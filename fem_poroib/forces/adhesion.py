@@ -159,6 +159,8 @@ class Adhesions:
         return 2.0 * self.epsilon / self.k
 
     # --- state (checkpoints, failure restore) ------------------------------------------------
+    distributed = True  # the points of this rank's owned nodes
+
     @property
     def local_state(self):
         return self.X

@@ -48,6 +48,7 @@ class Links:
         if isinstance(a, Network) and isinstance(b, Network):
             raise ParameterError("links", "links between two networks are not supported", None)
         self.a, self.b, self.k = a, b, float(k)
+        self.acts_on = None  # a term between two structures: compute() returns {structure: forces}
         self.network = a if isinstance(a, Network) else b if isinstance(b, Network) else None
         keep = np.ones(ia.size, dtype=bool)
         self._local = {}
@@ -78,15 +79,12 @@ class Links:
         self.ia, self.ib = np.ascontiguousarray(self.ia), np.ascontiguousarray(self.ib)
         self._out = None
 
-    def _positions(self, struct):
-        return struct.X if hasattr(struct, "seg0") else struct.s + struct.q_owned
-
     def compute(self):
         """Nodal forces {structure: array}: (M, 2) for a curve (every rank), (n_owned, d) for a network."""
         if self._out is None:
-            self._Xa = np.empty((self._n(self.a), 2))
-            self._Xb = np.empty((self._n(self.b), 2))
-            self._out = {self.a: np.empty((self._n(self.a), 2)), self.b: np.empty((self._n(self.b), 2))}
+            self._Xa = np.empty((self.a.n_owned, 2))
+            self._Xb = np.empty((self.b.n_owned, 2))
+            self._out = {self.a: np.empty((self.a.n_owned, 2)), self.b: np.empty((self.b.n_owned, 2))}
         Fa, Fb = self._out[self.a], self._out[self.b]
         _link_forces(self.a.positions_into(self._Xa), self.b.positions_into(self._Xb), self.ia, self.ib, self._kw,
                      Fa, Fb)
@@ -96,12 +94,9 @@ class Links:
                     self.network.comm.Allreduce(MPI.IN_PLACE, F, op=MPI.SUM)  # curve forces from every rank's links
         return self._out
 
-    @staticmethod
-    def _n(struct):
-        return struct.n if hasattr(struct, "seg0") else struct.n_owned
-
     def energy(self):
         """Σ_links (k w_a / 2) |X_a − X_b|² (collective with a network side)."""
-        Xa, Xb = self._positions(self.a), self._positions(self.b)
+        Xa = self.a.positions_into(np.empty((self.a.n_owned, 2)))
+        Xb = self.b.positions_into(np.empty((self.b.n_owned, 2)))
         e = 0.5 * float(np.sum(self._kw * np.sum((Xb[self.ib] - Xa[self.ia]) ** 2, axis=1)))
         return self.network.comm.allreduce(e, op=MPI.SUM) if self.network is not None else e

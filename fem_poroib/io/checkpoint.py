@@ -23,14 +23,47 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
 
 from ..errors import ParameterError
 from .files import save_npz_atomic
-from ..system import state_prefix
 
-__all__ = ["save", "load"]
+__all__ = ["save", "load", "state_prefix", "gather_state", "restore_state"]
 
 MANIFEST = "manifest.npz"
+
+
+def state_prefix(name):
+    """The prefix of a part's arrays in a checkpoint: none for a body called "network" (the demos'
+    ``--save`` keys), ``name__`` for any other."""
+    return "" if name == "network" else f"{name}__"
+
+
+def gather_state(system):
+    """Every part's state for a checkpoint, gathered on rank 0 (None elsewhere; collective).
+
+    A network body called "network" keeps the keys of the demos' ``--save`` files (``s``, ``q``,
+    ``dA``, ``ids``); any other body's arrays are prefixed with its name and ``__``.
+    """
+    state = {}
+    for name, part in system.named_parts():
+        gathered = part.gather_state()
+        if gathered is None:
+            continue
+        prefix = state_prefix(name)
+        state.update({prefix + k: v for k, v in gathered.items()})
+    return state if system.comm.rank == 0 else None
+
+
+def restore_state(system, data, whole=True):
+    """Set every part's state from a gathered checkpoint dict (on every rank; collective).
+
+    With ``whole=False`` the distributed parts hold only this rank's nodes (a per-rank checkpoint).
+    """
+    for name, part in system.named_parts():
+        prefix = state_prefix(name)
+        part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
+                           whole=whole)
 
 
 def per_rank(path):
@@ -40,7 +73,7 @@ def per_rank(path):
 def save(system, path, scalars):
     """Write the state of ``system`` and the run's ``scalars`` (a dict) to ``path`` (collective)."""
     if not per_rank(path):
-        state = system.gather_state()
+        state = gather_state(system)
         if state is not None:
             state.update(scalars)
             save_npz_atomic(path, **state)
@@ -51,7 +84,7 @@ def save(system, path, scalars):
     own, local = {}, []
     for name, part in system.named_parts():
         prefix = state_prefix(name)
-        if hasattr(part, "rank_state"):  # owned nodes, sorted by input id
+        if part.distributed:  # owned nodes, sorted by input id
             own.update({prefix + k: v for k, v in part.rank_state().items()})
             local.append(prefix)
         else:  # replicated (curves): rank 0's copy
@@ -102,7 +135,7 @@ def load(system, path):
     if error is not None:
         raise error
     if not per_rank(path):
-        return data, lambda: system.restore_state(data)
+        return data, lambda: restore_state(system, data)
     folder = Path(path) / str(data["step"])
     return data, lambda: _restore_per_rank(system, folder, int(data["ranks"]), [str(p) for p in data["local"]])
 
@@ -132,10 +165,10 @@ def _restore_per_rank(system, folder, ranks, local):
             own = None
     mine = own is not None and all(
         part.owns_state({k[len(state_prefix(name)):]: v for k, v in own.items() if _belongs(k, state_prefix(name))})
-        for name, part in system.named_parts() if hasattr(part, "rank_state"))
-    if comm.allreduce(mine, op=_land()):  # the same ranks and partition: each rank reads its own file
+        for name, part in system.named_parts() if part.distributed)
+    if comm.allreduce(mine, op=MPI.LAND):  # the same ranks and partition: each rank reads its own file
         own.update(shared)
-        system.restore_state(own, whole=False)
+        restore_state(system, own, whole=False)
         return
     gathered, error = None, None  # another partition or rank count: rank 0 assembles the gathered state
     if comm.rank == 0:
@@ -151,10 +184,4 @@ def _restore_per_rank(system, folder, ranks, local):
     gathered, error = comm.bcast((gathered, error), root=0)
     if error is not None:
         raise error
-    system.restore_state(gathered)
-
-
-def _land():
-    from mpi4py import MPI
-
-    return MPI.LAND
+    restore_state(system, gathered)

@@ -11,7 +11,7 @@
   :mod:`~fem_poroib.stepping.interrupts`.
 """
 
-from . import implicit  # noqa: F401  (registers backward-euler and sdirk2 after the explicit schemes)
+# implicit imports schemes first: the registry lists the explicit schemes, then backward-euler and sdirk2
 from .implicit import COUPLINGS, SDIRK2, BackwardEuler, NetworkNewton, NewtonFailure
 from .schemes import (INTEGRATORS, FractionalStepEuler, Heun, Integrator, RungeKuttaChebyshev, get_integrator,
                       nice_dt, register)

@@ -8,9 +8,12 @@ grew most between it and the bad state.
 
 import math
 
+import numpy as np
+from mpi4py import MPI
+
 from ..errors import check, is_integer
 
-__all__ = ["Guard", "blame"]
+__all__ = ["Guard", "force_sizes", "blame"]
 
 
 class Guard:
@@ -44,10 +47,10 @@ class Guard:
 
     def restore(self):
         """Put the last good state back (collective); returns :func:`blame`'s phrase for the bad one."""
-        bad = self.system.force_sizes()
+        bad = force_sizes(self.system)
         self.system.set_state(self.kept)
         self.system.sync()
-        return blame(bad, self.system.force_sizes())
+        return blame(bad, force_sizes(self.system))
 
 
 def blame(bad, good):
@@ -64,3 +67,25 @@ def blame(bad, good):
     how = "NaN/Inf" if not math.isfinite(size) else f"largest nodal force {size:.3g}, {growth[label]:.3g} times " \
         "its value at the last good state"
     return f"; the force that grew most: {label} ({how})"
+
+
+def force_sizes(system):
+    """{label: largest nodal force} of every force term at the current state (collective; NaN
+    counts as infinite): what :func:`blame` compares to name the force that blew up."""
+    names = {id(b.structure): b.name for b in system.bodies}
+    sizes = {}
+    for k, term in enumerate(system.forces):
+        try:
+            with np.errstate(all="ignore"):
+                result = term.compute()
+                arrays = result.values() if isinstance(result, dict) else [result]
+                local = max((float(np.max(np.abs(a))) if a.size else 0.0 for a in arrays), default=0.0)
+        except (FloatingPointError, ValueError, ZeroDivisionError):
+            local = math.inf
+        local = math.inf if local != local else local
+        target = term.acts_on
+        label = f"{type(term).__name__}" + (f" on {names.get(id(target), '?')}" if target is not None else "")
+        if label in sizes:
+            label += f" #{k}"
+        sizes[label] = system.comm.allreduce(local, op=MPI.MAX) if system.comm.size > 1 else local
+    return sizes

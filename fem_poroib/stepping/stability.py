@@ -19,6 +19,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import compat
+from .schemes import get_integrator
 
 __all__ = ["start_vector", "spectral_radius", "elastic_spectral_radius", "stable_dt"]
 
@@ -116,7 +117,5 @@ def elastic_spectral_radius(network, force, drag, iterations=500, rtol=1e-5):
 
 def stable_dt(system, integrator="explicit-euler"):
     """The largest stable Δt of ``integrator`` (a registered name or an object) at the current state."""
-    from .schemes import get_integrator
-
     scheme = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
     return scheme.stability_limit(spectral_radius(system))
