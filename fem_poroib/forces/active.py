@@ -84,7 +84,9 @@ class ActiveContraction:
 def _active_forces(s, q, ends, w, cos_kx, sin_kx, half_A, cos_wt, sin_wt, lateral, F):
     """F_i += f v̂, F_j −= f v̂ over the links, f = w (A/2)(cos(κ x̄ − ωt)|v̂_lateral| + 1); F zeroed first.
 
-    cos(κ x̄ − ωt) = cos κx̄ cos ωt + sin κx̄ sin ωt, with cos κx̄ and sin κx̄ computed once."""
+    cos(κ x̄ − ωt) = cos κx̄ cos ωt + sin κx̄ sin ωt, with cos κx̄ and sin κx̄ computed once.  The loop
+    over links has the shape of the springs' (forces.springs._spring_forces): another force law per
+    link, kept as its own compiled loop so that each stays one pass without a callback."""
     F[:] = 0.0
     for e in range(ends.shape[0]):
         i = ends[e, 0]
