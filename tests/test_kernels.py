@@ -1,10 +1,17 @@
 """Moment conditions, support and continuity of the regularized delta kernels."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import fem_poroib.fluid.distributed as distributed
+import fem_poroib.fluid.transfer as transfer
 from fem_poroib.errors import ParameterError
-from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS, DeltaKernel, get_kernel
+from fem_poroib.fluid import PeriodicGrid
+from fem_poroib.fluid.kernels import (DEFAULT_KERNEL, KERNELS, KID_PESKIN4, DeltaKernel, get_kernel, stencil,
+                                      stencil_weights)
+from fem_poroib.fluid.transfer import Transfer
 
 NAMES = ["peskin4", "peskin3", "cosine"]
 R = np.random.default_rng(12345).uniform(-3.0, 3.0, 2000)
@@ -94,3 +101,42 @@ def test_phi_scalar_and_array_input():
     assert isinstance(KERNELS["peskin4"].phi(0.3), float)
     assert KERNELS["peskin4"].phi(np.array([0.3])).shape == (1,)
 
+
+
+def test_compiled_stencil_status():
+    # kernels.stencil: 1 placed, 0 for a position it cannot place (nothing written), -1 for a kernel id
+    # without compiled weights of the buffer's width
+    X = np.array([[0.3, 7.9], [15.2, -0.4]])
+    for name in NAMES:
+        w = KERNELS[name].width
+        base, wts, S, Q = np.full((2, 2), -7, np.int32), np.full((2, 2, w), -7.0), np.empty(4), np.empty(4)
+        assert stencil(X, 1.0, 16, KERNELS[name].kid, 1e12, S, Q, base, wts) == 1
+        assert base.min() >= 0 and base.max() < 16
+        np.testing.assert_allclose(wts.sum(axis=2), 1.0, atol=1e-15)
+        bad = X.copy()
+        bad[1, 0] = np.nan
+        base[:] = -7
+        assert stencil(bad, 1.0, 16, KERNELS[name].kid, 1e12, S, Q, base, wts) == 0 and np.all(base == -7)
+        narrow = np.empty((2, 2, w + 1))
+        assert stencil(X, 1.0, 16, KERNELS[name].kid, 1e12, S, Q, base, narrow) == -1
+    assert stencil(X, 1.0, 16, 99, 1e12, S, Q, base, wts) == -1
+    with pytest.raises(ValueError):
+        stencil_weights(99, 0.3, np.empty(4))
+
+
+def test_a_kernel_without_compiled_weights_is_refused():
+    g = PeriodicGrid(16, 2)
+    phi = KERNELS["peskin4"].formula
+    for kid, width, match in ((KID_PESKIN4, 3, "compiled weights"), (99, 4, "compiled weights"),
+                              (KID_PESKIN4, 5, "width must be 3 or 4")):
+        k = DeltaKernel("trial", width, kid, "a kernel the compiled code does not know", phi)
+        with pytest.raises(ParameterError, match="^kernel.*" + match):
+            Transfer(g, k)
+
+
+def test_kernel_formulas_live_in_kernels_py():
+    # adding a kernel is one entry in fluid/kernels.py: the transfers name no kernel and no kernel id
+    for module in (transfer, distributed):
+        text = Path(module.__file__).read_text()
+        assert "kid" not in text and "KID_" not in text and "sqrt" not in text, module.__name__
+        assert not [n for n in NAMES if n in text], module.__name__

@@ -5,8 +5,8 @@ import pytest
 
 from fem_poroib.errors import ParameterError
 from fem_poroib.fluid import PeriodicGrid
-from fem_poroib.fluid.kernels import KERNELS
-from fem_poroib.fluid.transfer import Transfer, stencil_weights
+from fem_poroib.fluid.kernels import KERNELS, stencil_weights
+from fem_poroib.fluid.transfer import Transfer
 
 NAMES = list(KERNELS)
 CASES = [(2, 32, 1.0), (2, 24, 2.5), (3, 12, 1.0)]
@@ -21,12 +21,16 @@ def _setup(dim, N, L, kernel, M=300, seed=0):
     return rng, g, T, X
 
 
+def _fields(rng, g, X):
+    """Random nodal forces F at the points X and a random grid field u."""
+    return rng.standard_normal((X.shape[0], g.dim)), rng.standard_normal(g.vector_shape)
+
+
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("dim,N,L", CASES)
 def test_adjointness(dim, N, L, name):
     rng, g, T, X = _setup(dim, N, L, name)
-    F = rng.standard_normal((X.shape[0], dim))
-    u = rng.standard_normal(g.vector_shape)
+    F, u = _fields(rng, g, X)
     f = T.spread(F)
     U = T.interpolate(u)
     lhs = np.sum(f * u) * g.h ** dim
@@ -103,8 +107,7 @@ def test_interpolate_second_order():
 @pytest.mark.parametrize("dim,N,L", CASES)
 def test_periodic_wrap(dim, N, L, name):
     rng, g, T, X = _setup(dim, N, L, name)
-    F = rng.standard_normal((X.shape[0], dim))
-    u = rng.standard_normal(g.vector_shape)
+    F, u = _fields(rng, g, X)
     f0 = T.spread(F).copy()
     U0 = T.interpolate(u).copy()
     shift = rng.integers(-2, 3, X.shape) * L

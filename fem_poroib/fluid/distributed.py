@@ -20,8 +20,9 @@ ghost planes to the next rank, which adds them to its first planes (periodic: th
 go to rank 0).  Interpolation is the reverse: a rank receives the next rank's first w − 1
 planes of u into its ghost planes, interpolates at the points it is home to and returns each
 value to the point's owner.  So only ghost layers and the points a rank does not own near its
-slab travel; no rank ever holds more of the grid than its slab and w − 1 planes.  The compiled
-loops are :mod:`fem_poroib.fluid.transfer`'s (they read the padded slab's shape).
+slab travel; no rank ever holds more of the grid than its slab and w − 1 planes.  What it shares
+with the replicated transfer (the checks, the stencil pass into reused buffers, the compiled
+loops, which read the padded slab's shape) is :class:`fem_poroib.fluid.transfer.StencilTransfer`.
 
 ``python3 -m mpi4py_fft`` is Debian's python3-mpi4py-fft.
 """
@@ -33,14 +34,15 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import ParameterError, check
-from .stokes import PeriodicGrid, empty_grid
-from .kernels import get_kernel
-from .transfer import _interp2, _interp3, _spread2, _spread3, _stencil
+from .kernels import DEFAULT_KERNEL
+from .stokes import empty_grid
+from .transfer import StencilTransfer
 
 __all__ = ["DistributedStokes", "SlabTransfer", "available"]
 
 
 def available():
+    """True if mpi4py-fft imports (the distributed grid's FFTs; imported only when used: it is optional)."""
     try:
         import mpi4py_fft  # noqa: F401
     except ImportError:
@@ -107,7 +109,7 @@ class DistributedStokes:
         if not available():
             raise ParameterError("grid", "the distributed grid needs mpi4py-fft (Debian: python3-mpi4py-fft); "
                                  "use the replicated grid", "distributed")
-        from mpi4py_fft import PFFT, newDistArray
+        from mpi4py_fft import PFFT, newDistArray  # optional: imported only for a distributed grid
 
         check(np.isfinite(mu) and mu > 0, "mu", "fluid viscosity must be > 0", mu)
         self.grid, self.mu, self.comm = grid, float(mu), comm
@@ -170,7 +172,7 @@ class DistributedStokes:
         return out
 
 
-class SlabTransfer:
+class SlabTransfer(StencilTransfer):
     """Spreading and interpolation between Lagrangian points and the slabs of a :class:`DistributedStokes`.
 
     The interface of :class:`fem_poroib.fluid.transfer.Transfer`, with slab-shaped grid fields: each rank
@@ -183,20 +185,15 @@ class SlabTransfer:
     moving points, values and ghost planes between ranks.
     """
 
-    def __init__(self, grid, stokes, kernel="peskin4"):
-        if not isinstance(grid, PeriodicGrid):
-            raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
-        self.grid = grid
-        self.kernel = get_kernel(kernel)
+    def __init__(self, grid, stokes, kernel=DEFAULT_KERNEL):
+        super().__init__(grid, kernel)
         self.comm = comm = stokes.comm
-        d, N, w = grid.dim, grid.N, self.kernel.width
-        if self.kernel.width != (3 if self.kernel.kid == 1 else 4):
-            raise ParameterError("kernel", "width must be 3 for peskin3 (kid 1) and 4 otherwise", self.kernel.width)
+        d, N = grid.dim, grid.N
         sl = stokes.local_slice
         if any(s.start != 0 or s.stop != N for s in sl[1:]):
             raise ParameterError("fluid.grid", "the slab transfer needs x-slabs (every other axis whole)", sl)
         self.lo, self.n = int(sl[0].start), int(sl[0].stop - sl[0].start)
-        self.ghost = g = w - 1
+        self.ghost = g = self.kernel.width - 1
         slabs = comm.allgather((self.lo, self.n))
         if min(n for _, n in slabs) < g:
             raise ParameterError("N", f"every rank's slab must be at least {g} x-planes thick (the kernel's ghost "
@@ -212,29 +209,8 @@ class SlabTransfer:
         self._pad = empty_grid((d, self.n + g) + grid.shape[1:])
         self._halo = np.empty((d, g) + grid.shape[1:])
         self._halo_in = np.empty_like(self._halo)
-        self._spread_k = _spread2 if d == 2 else _spread3
-        self._interp_k = _interp2 if d == 2 else _interp3
-        self._scale = 1.0 / grid.h ** d
-        self._inv_h = 1.0 / grid.h
-        self._lim = 1e12 * grid.L
         self._size = comm.size
-        self._M = 0
-        self._ready = False
         self.timers = {"exchange": 0.0}
-
-    @property
-    def num_points(self):
-        """Number of Lagrangian points this rank passed to the last :meth:`set_points`."""
-        return self._M
-
-    @staticmethod
-    def _stencils(X, inv_h, N, kid, lim, w):
-        M, d = X.shape
-        base = np.empty((M, d), dtype=np.int32)
-        wts = np.empty((M, d, w))
-        tmp = np.empty((2, M * d))
-        ok = _stencil(X, inv_h, N, kid, lim, tmp[0], tmp[1], base, wts)
-        return ok, base, wts
 
     def _alltoallv(self, send, send_counts, recv_counts, d):
         """Rows of ``send`` (grouped by destination, counts per rank) to every rank; the rows received."""
@@ -255,21 +231,15 @@ class SlabTransfer:
         ParameterError on every rank; with ``strict=False`` the rank that has it sends no points
         (its interpolated values are zero) and returns False.
         """
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        d, N, w, kid = self.grid.dim, self.grid.N, self.kernel.width, self.kernel.kid
-        if X.ndim != 2 or X.shape[1] != d:
-            raise ParameterError("X", f"must be an array of shape (M, {d})", X.shape)
+        X = self._positions(X)
+        d = self.grid.dim
         t0 = time.perf_counter()
-        ok, base, _ = self._stencils(X, self._inv_h, N, kid, self._lim, w)
+        ok, base, _ = self._stencil(X)
         bad = not ok
         if self._size > 1:
             bad = self.comm.allreduce(bad, op=MPI.LOR)
         if bad and strict:
-            self._ready = False
-            self._M = 0
-            check(False, "X", "positions must be finite and within 1e12 box lengths of the origin",
-                  float(np.abs(X).max()) if not ok else "(on another rank)")
-        self._M = M = X.shape[0]
+            self._lost(float(np.abs(X).max()) if not ok else "(on another rank)")
         if not ok:
             home = np.zeros(0, dtype=np.int64)
             self._order = np.zeros(0, dtype=np.int64)
@@ -284,28 +254,22 @@ class SlabTransfer:
             self._recv_counts[:] = self._send_counts
         Xh = self._alltoallv(X[self._order], self._send_counts, self._recv_counts, d)
         t1 = time.perf_counter()
-        _, self._base, self._wts = self._stencils(Xh, self._inv_h, N, kid, self._lim, w)
-        self._base[:, 0] -= self.lo  # local x-plane, in [0, n): the stencil ends in the ghost planes
+        _, base, wts = self._stencil(Xh)  # their owners placed these points
+        base[:, 0] -= self.lo  # local x-plane, in [0, n): the stencil ends in the ghost planes
+        self._placed(X.shape[0], base, wts)
         self.timers["exchange"] += t1 - t0
-        self._ready = True
         return ok
-
-    def _check_ready(self):
-        if not self._ready:
-            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
 
     def spread(self, F):
         """This rank's slab (d, n_x, N, ..) of the force density from the nodal forces F (M, d) of its points."""
         self._check_ready()
-        F = np.ascontiguousarray(F, dtype=np.float64)
+        F = self._forces(F)
         d, g, n = self.grid.dim, self.ghost, self.n
-        if F.shape != (self._M, d):
-            raise ParameterError("F", f"must have shape ({self._M}, {d})", F.shape)
         t0 = time.perf_counter()
         Fh = self._alltoallv(F[self._order], self._send_counts, self._recv_counts, d)
         t1 = time.perf_counter()
         pad = self._pad
-        self._spread_k(Fh, self._base, self._wts, self._scale, pad)
+        self._spread_loop(Fh, self._base, self._wts, self._scale, pad)
         t2 = time.perf_counter()
         if self._size == 1:
             pad[:, :g] += pad[:, n:n + g]
@@ -336,15 +300,11 @@ class SlabTransfer:
             pad[:, n:n + g] = self._halo_in
         t1 = time.perf_counter()
         Uh = np.empty((self._base.shape[0], d))
-        self._interp_k(pad, self._base, self._wts, Uh)
+        self._interp_loop(pad, self._base, self._wts, Uh)
         t2 = time.perf_counter()
         back = self._alltoallv(Uh, self._recv_counts, self._send_counts, d)
-        if out is None:
-            out = np.zeros((self._M, d))
-        elif not isinstance(out, np.ndarray) or out.shape != (self._M, d) or out.dtype != np.float64:
-            raise ParameterError("out", f"must be a float64 array of shape ({self._M}, {d})", getattr(out, "shape", out))
-        else:
-            out[:] = 0.0
+        out = self._out_array(out, (self._M, d), np.empty)
+        out[:] = 0.0  # the points of a rank that lost them were not sent: their values are zero
         out[self._order] = back
         self.timers["exchange"] += (t1 - t0) + (time.perf_counter() - t2)
         return out

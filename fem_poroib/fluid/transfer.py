@@ -17,80 +17,42 @@ operators are adjoint to rounding,
     sum_i f(x_i) . u(x_i) h^d = sum_k F~_k . U_k.
 
 Distances are periodic: X may lie outside [0, L)^d and every stencil index is
-wrapped modulo N.  :meth:`Transfer.set_points` computes, once per set of
-positions, the stencil (compiled): one wrapped base index per point and axis
-(int32) and the ``width`` 1-D kernel weights per point and axis, and
-:meth:`Transfer.spread` / :meth:`Transfer.interpolate` reuse them in either
-order.  Along the last (contiguous) grid axis a stencil is wrapped only when it
-crosses the periodic seam (checked once per point); otherwise its rows are
-contiguous and the compiled loops use unsigned indices, which numba does not
-wrap-around check, so that LLVM vectorises them.  The stencil computation
-itself runs as branch-free loops that LLVM vectorises (one square root per
-point and axis for the Peskin kernels).
+wrapped modulo N.  ``set_points`` computes, once per set of positions, the
+stencil with the kernel's compiled pass (:func:`fem_poroib.fluid.kernels.stencil`,
+where every kernel formula lives): one wrapped base index per point and axis
+(int32) and the ``width`` 1-D kernel weights per point and axis; ``spread`` and
+``interpolate`` reuse them in either order.  Along the last (contiguous) grid
+axis a stencil is wrapped only when it crosses the periodic seam (checked once
+per point); otherwise its rows are contiguous and the compiled loops use
+unsigned indices, which numba does not wrap-around check, so that LLVM
+vectorises them.
 
-:func:`stencil_weights` gives all ``width`` weights of one point at once: with
-the fractional offset r0 = s - floor(s) (s the position in grid units) the four
-peskin4 weights share one square root q = sqrt(1 + 4 r0 - 4 r0^2),
+:class:`StencilTransfer` is what every transfer shares (the grid and kernel checks,
+the stencil pass into buffers reused from call to call, the number of points, the
+check that ``set_points`` came first); :class:`Transfer` is the replicated grid's, and
+:class:`fem_poroib.fluid.distributed.SlabTransfer` the slab-distributed grid's.  The
+compiled loops :func:`spread_2d`, :func:`interpolate_2d`, :func:`spread_3d` and
+:func:`interpolate_3d` take the stencil and a grid array of any size (the
+replicated grid, or one rank's x-slab padded with ghost planes).
 
-    (3 - 2 r0 - q)/8, (3 - 2 r0 + q)/8, (1 + 2 r0 + q)/8, (1 + 2 r0 - q)/8,
-
-the three peskin3 weights, with r = s - round(s) and q = sqrt(1 - 3 r^2),
-(2 - 3r - q)/6, (1 + q)/3, (2 + 3r - q)/6, and the cosine weights one sine and
-one cosine of pi r0 / 2.  (It lives here, in the file of its compiled callers, because numba's on-disk
-cache does not notice changes to a jitted function in another module.)
-
-Parallel use: the grid is replicated on every rank; each rank sets only the
-points it owns, and :meth:`Transfer.spread` sums the ranks' grids with an
-in-place ``Allreduce(SUM)`` when ``comm.size > 1``.  Interpolation is local.
+Parallel use of :class:`Transfer`: the grid is replicated on every rank; each rank
+sets only the points it owns, and :meth:`Transfer.spread` sums the ranks' grids
+with an in-place ``Allreduce(SUM)`` when ``comm.size > 1``.  Interpolation is local.
 """
-
-import math
 
 import numba
 import numpy as np
+from mpi4py import MPI
 
 from ..errors import ParameterError, check
+from .kernels import DEFAULT_KERNEL, get_kernel
 from .stokes import PeriodicGrid, empty_grid
-from .kernels import get_kernel
 
-__all__ = ["Transfer", "stencil_weights"]
-
-
-@numba.njit(cache=True, fastmath=False)
-def stencil_weights(kid, s, w):
-    """Stencil of a point at s (grid units): fill w[0:width] with phi(s - (base + j)), return base.
-
-    base = floor(s) - 1 for the 4-point kernels, round(s) - 1 (= floor(s - 1/2)) for peskin3; the
-    weights equal ``DeltaKernel.phi`` (fem_poroib.fluid.kernels) at the distances s - base - j to rounding, and use one square
-    root (peskin4, peskin3) or one sine/cosine pair (cosine) per point and axis.
-    """
-    if kid == 1:
-        fb = math.floor(s - 0.5)
-        r = s - fb - 1.0                               # in [-1/2, 1/2)
-        q = math.sqrt(max(1.0 - 3.0 * r * r, 0.0))
-        w[0] = (2.0 - 3.0 * r - q) / 6.0
-        w[1] = (1.0 + q) / 3.0
-        w[2] = (2.0 + 3.0 * r - q) / 6.0
-        return int(fb)
-    fb = math.floor(s)
-    r0 = s - fb                                        # in [0, 1)
-    if kid == 0:
-        q = math.sqrt(max(1.0 + 4.0 * r0 - 4.0 * r0 * r0, 0.0))
-        w[0] = (3.0 - 2.0 * r0 - q) * 0.125
-        w[1] = (3.0 - 2.0 * r0 + q) * 0.125
-        w[2] = (1.0 + 2.0 * r0 + q) * 0.125
-        w[3] = (1.0 + 2.0 * r0 - q) * 0.125
-    else:
-        c = math.cos(0.5 * math.pi * r0)
-        sn = math.sin(0.5 * math.pi * r0)
-        w[0] = (1.0 - sn) * 0.25
-        w[1] = (1.0 + c) * 0.25
-        w[2] = (1.0 + sn) * 0.25
-        w[3] = (1.0 - c) * 0.25
-    return int(fb) - 1
+__all__ = ["StencilTransfer", "Transfer", "LOOP_WIDTHS", "spread_2d", "interpolate_2d", "spread_3d",
+           "interpolate_3d"]
 
 
-# --- compiled kernels -----------------------------------------------------------------------------
+# --- compiled loops -------------------------------------------------------------------------------
 # The stencil of a point is stored as ONE wrapped base index per axis (int32, in [0, N)) and the
 # ``width`` weights per axis; its nodes along an axis are base, base+1, .., base+width-1, wrapped
 # modulo N only where base + width > N.  The sizes are read per axis from the grid array, so the
@@ -100,95 +62,23 @@ def stencil_weights(kid, s, w):
 # no negative-index wrap-around for unsigned integers, so LLVM vectorises the width-4 rows); the
 # other axes wrap with one compare per row.
 #
-# _stencil runs four simple loops over the M*d coordinates, each of which LLVM vectorises (except
-# the cosine kernel's sin/cos): the range check, the wrap into [0, N) grid units with the kernel's
-# square root, the weights, the base indices.  The weights use the arithmetic of
-# :func:`stencil_weights`, so they equal stencil_weights(kid, s) bitwise at the wrapped position s.
-# (Computing the stencil inside the spread loop instead, point by point, measured slower: that
-# loop cannot be vectorised.)
+# Deliberate specialisations (they read alike and are kept apart for speed):
+# * each loop writes out the contiguous rows of width 4 and of width 3 along the last axis.  A loop
+#   over the width (a run-time number) in their place is neither unrolled nor vectorised: the 2-D
+#   spread of 12000 points on 128² measured 403 against 136 µs.  So the loops take widths 3 and 4
+#   only (LOOP_WIDTHS); a kernel of another width needs its rows written out here as well;
+# * the 2-D and 3-D loops are separate functions: a 2-D grid run through the 3-D loops as a grid of
+#   one plane would visit w times the nodes (the unit axis's stencil) and round differently.
+
+LOOP_WIDTHS = (3, 4)
 
 
 @numba.njit(cache=True, fastmath=False)
-def _check(Xf, lim):
-    """True if some |x| > lim or x is not finite (NaN fails the comparison)."""
-    bad = False
-    for i in range(Xf.shape[0]):
-        bad |= not (abs(Xf[i]) <= lim)
-    return bad
+def spread_2d(F, base, wts, scale, f):
+    """Eq. (10) into a 2-D grid array f (2, n0, n1), zeroed first (scale = 1/h^2):
 
-
-@numba.njit(cache=True, fastmath=False)
-def _stencil(X, inv_h, N, kid, lim, S, Q, base, wts):
-    """base[k, a] (wrapped) and wts[k, a, :] of every point; return False (nothing written) if X is bad."""
-    M = X.shape[0]
-    d = X.shape[1]
-    Xf = X.reshape(M * d)
-    if _check(Xf, lim):
-        return False
-    n = M * d
-    fN = float(N)
-    inv_N = 1.0 / fN
-    # 1. s in [0, N) grid units and the square root of the kernel (vectorised)
-    if kid == 1:
-        for i in range(n):
-            s = Xf[i] * inv_h
-            s = s - fN * np.floor(s * inv_N)
-            s = s + fN if s < 0.0 else s
-            s = s - fN if s >= fN else s
-            S[i] = s
-            r = s - np.floor(s - 0.5) - 1.0
-            Q[i] = math.sqrt(max(1.0 - 3.0 * r * r, 0.0))
-    else:
-        for i in range(n):
-            s = Xf[i] * inv_h
-            s = s - fN * np.floor(s * inv_N)
-            s = s + fN if s < 0.0 else s
-            s = s - fN if s >= fN else s
-            S[i] = s
-            r0 = s - np.floor(s)
-            Q[i] = math.sqrt(max(1.0 + 4.0 * r0 - 4.0 * r0 * r0, 0.0))
-    # 2. the weights (the formulas of stencil_weights), one loop per kernel, flat indices
-    W = wts.reshape(n * wts.shape[2])
-    if kid == 0:
-        for i in range(n):
-            s = S[i]
-            q = Q[i]
-            r0 = s - np.floor(s)
-            W[4 * i] = (3.0 - 2.0 * r0 - q) * 0.125
-            W[4 * i + 1] = (3.0 - 2.0 * r0 + q) * 0.125
-            W[4 * i + 2] = (1.0 + 2.0 * r0 + q) * 0.125
-            W[4 * i + 3] = (1.0 + 2.0 * r0 - q) * 0.125
-    elif kid == 1:
-        for i in range(n):
-            s = S[i]
-            q = Q[i]
-            r = s - np.floor(s - 0.5) - 1.0
-            W[3 * i] = (2.0 - 3.0 * r - q) / 6.0
-            W[3 * i + 1] = (1.0 + q) / 3.0
-            W[3 * i + 2] = (2.0 + 3.0 * r - q) / 6.0
-    else:
-        for i in range(n):
-            s = S[i]
-            r0 = s - np.floor(s)
-            c = math.cos(0.5 * math.pi * r0)
-            sn = math.sin(0.5 * math.pi * r0)
-            W[4 * i] = (1.0 - sn) * 0.25
-            W[4 * i + 1] = (1.0 + c) * 0.25
-            W[4 * i + 2] = (1.0 + sn) * 0.25
-            W[4 * i + 3] = (1.0 - c) * 0.25
-    # 3. the wrapped base index: floor(s) - 1 (4-point kernels), floor(s - 1/2) (peskin3), >= -1
-    B = base.reshape(n)
-    sh = 0.5 if kid == 1 else 0.0
-    off = np.int32(0) if kid == 1 else np.int32(1)
-    iN = np.int32(N)
-    for i in range(n):
-        b = np.int32(np.floor(S[i] - sh)) - off
-        B[i] = b + iN if b < 0 else b
-    return True
-
-
-@numba.njit(cache=True, fastmath=False)
-def _spread2(F, base, wts, scale, f):
+    f[:, x] = scale sum_k F[k] prod_a wts[k, a, x_a - base[k, a]], x_a - base[k, a] taken modulo n_a.
+    """
     N0 = f.shape[1]
     N = f.shape[2]
     for c in range(2):
@@ -265,7 +155,8 @@ def _spread2(F, base, wts, scale, f):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _interp2(u, base, wts, U):
+def interpolate_2d(u, base, wts, U):
+    """Eq. (11) from a 2-D grid array u (2, n0, n1): U[k] = sum_x u[:, x] prod_a wts[k, a, x_a - base[k, a]]."""
     N0 = u.shape[1]
     N = u.shape[2]
     M = U.shape[0]
@@ -332,7 +223,8 @@ def _interp2(u, base, wts, U):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _spread3(F, base, wts, scale, f):
+def spread_3d(F, base, wts, scale, f):
+    """Eq. (10) into a 3-D grid array f (3, n0, n1, n2), zeroed first (as spread_2d; scale = 1/h^3)."""
     N0 = f.shape[1]
     N1 = f.shape[2]
     N = f.shape[3]
@@ -410,7 +302,8 @@ def _spread3(F, base, wts, scale, f):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _interp3(u, base, wts, U):
+def interpolate_3d(u, base, wts, U):
+    """Eq. (11) from a 3-D grid array u (3, n0, n1, n2), as interpolate_2d."""
     N0 = u.shape[1]
     N1 = u.shape[2]
     N = u.shape[3]
@@ -473,21 +366,117 @@ def _interp3(u, base, wts, U):
         U[k, 2] = s2
 
 
-def _comm_size(comm):
-    if comm is None:
-        return 1
-    if hasattr(comm, "Get_size"):
-        return int(comm.Get_size())
-    return int(comm.size)
+LOOPS = {2: (spread_2d, interpolate_2d), 3: (spread_3d, interpolate_3d)}  # grid dimension: (spread, interpolate)
 
 
-class Transfer:
-    """Spreading (eq. 10) and interpolation (eq. 11) on a :class:`PeriodicGrid`.
+class StencilTransfer:
+    """The part of spreading (eq. 10) and interpolation (eq. 11) every layout of the grid shares.
+
+    It checks the grid and the kernel once, holds the constants of the stencil pass (1/h, the
+    1e12 L bound on positions, the 1/h^d of eq. 10) and the compiled loops of the grid's
+    dimension, computes stencils into buffers reused from call to call (:meth:`_stencil`),
+    and knows how many points the last ``set_points`` had and whether there was one.  A
+    subclass implements ``set_points(X, strict=True)`` (returning True if every point was
+    placed), ``spread`` and ``interpolate``: :class:`Transfer` on the replicated grid,
+    :class:`fem_poroib.fluid.distributed.SlabTransfer` on x-slabs.
+    """
+
+    def __init__(self, grid, kernel=DEFAULT_KERNEL):
+        if not isinstance(grid, PeriodicGrid):
+            raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
+        self.grid = grid
+        self.kernel = get_kernel(kernel)
+        if self.kernel.width not in LOOP_WIDTHS:
+            raise ParameterError("kernel", "width must be 3 or 4 (the widths the compiled spread and interpolation "
+                                 "loops are written for)", self.kernel.width)
+        self.kernel.check_compiled()
+        d = grid.dim
+        self._inv_h = 1.0 / grid.h
+        self._lim = 1e12 * grid.L
+        self._scale = 1.0 / grid.h ** d
+        self._spread_loop, self._interp_loop = LOOPS[d]
+        self._alloc(0)
+        self._M = 0
+        self._ready = False
+
+    def _alloc(self, cap):
+        d, w = self.grid.dim, self.kernel.width
+        self._base_buf = np.zeros((cap, d), dtype=np.int32)
+        self._wts_buf = np.zeros((cap, d, w), dtype=np.float64)
+        self._work = np.zeros((2, cap * d), dtype=np.float64)
+
+    def _positions(self, X):
+        """X as a C-contiguous float64 (M, d) array (a ParameterError if it has another shape)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        d = self.grid.dim
+        if X.ndim != 2 or X.shape[1] != d:
+            raise ParameterError("X", f"must be an array of shape (M, {d})", X.shape)
+        return X
+
+    def _stencil(self, X):
+        """(placed, base, wts): the stencils of the points X (M, d), views of the buffers valid until the next call.
+
+        ``placed`` is False if a point is not finite or absurdly far (nothing is then written).
+        """
+        M = X.shape[0]
+        if M > self._base_buf.shape[0]:
+            self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
+        base, wts = self._base_buf[:M], self._wts_buf[:M]
+        placed = self.kernel.stencil(X, self._inv_h, self.grid.N, self._lim, base, wts, self._work)
+        return placed, base, wts
+
+    def _lost(self, value):
+        """Forget the points (the previous ones are gone as well) and raise the ParameterError for a bad position."""
+        self._ready = False
+        self._M = 0
+        check(False, "X", "positions must be finite and within 1e12 box lengths of the origin", value)
+
+    def _placed(self, M, base, wts):
+        """The stencils ``spread`` and ``interpolate`` use from now on, for the M points of ``set_points``."""
+        self._M = M
+        self._base = base
+        self._wts = wts
+        self._ready = True
+
+    @property
+    def num_points(self):
+        """Number of Lagrangian points passed to the last ``set_points`` (this rank's, on a distributed grid)."""
+        return self._M
+
+    def _check_ready(self):
+        if not self._ready:
+            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
+
+    @staticmethod
+    def _out_array(out, shape, make):
+        """``make(shape)`` if ``out`` is None, else ``out``, checked to be a C-contiguous float64 array of that shape."""
+        if out is None:
+            return make(shape)
+        if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64
+                or not out.flags.c_contiguous):
+            raise ParameterError("out", f"must be a C-contiguous float64 array of shape {shape}",
+                                 getattr(out, "shape", out))
+        return out
+
+    def _forces(self, F):
+        """F as a C-contiguous float64 array, checked to be one force per point of the last ``set_points``."""
+        F = np.ascontiguousarray(F, dtype=np.float64)
+        if F.shape != (self._M, self.grid.dim):
+            raise ParameterError("F", f"must have shape ({self._M}, {self.grid.dim})", F.shape)
+        return F
+
+
+class Transfer(StencilTransfer):
+    """Spreading (eq. 10) and interpolation (eq. 11) on a :class:`PeriodicGrid` every rank holds whole.
 
     ``kernel`` is a name from :data:`fem_poroib.fluid.kernels.KERNELS` (default
-    ``"peskin4"``); ``comm`` an optional mpi4py communicator over which
-    :meth:`spread` sums the replicated grid.
+    :data:`~fem_poroib.fluid.kernels.DEFAULT_KERNEL`) or a DeltaKernel; ``comm`` an optional
+    mpi4py communicator over which :meth:`spread` sums the replicated grid.
     """
+
+    def __init__(self, grid, kernel=DEFAULT_KERNEL, comm=None):
+        super().__init__(grid, kernel)
+        self.comm = comm
 
     @property
     def comm(self):
@@ -497,42 +486,7 @@ class Transfer:
     @comm.setter
     def comm(self, comm):
         self._comm = comm
-        self._comm_size = _comm_size(comm)
-
-    def __init__(self, grid, kernel="peskin4", comm=None):
-        if not isinstance(grid, PeriodicGrid):
-            raise ParameterError("grid", "must be a PeriodicGrid", type(grid).__name__)
-        self.grid = grid
-        self.kernel = get_kernel(kernel)
-        self.comm = comm
-        d = grid.dim
-        if self.kernel.width != (3 if self.kernel.kid == 1 else 4):      # what the compiled loops assume
-            raise ParameterError("kernel", "width must be 3 for peskin3 (kid 1) and 4 otherwise",
-                                 self.kernel.width)
-        self._dim = d
-        self._N = grid.N
-        self._kid = self.kernel.kid
-        self._inv_h = 1.0 / grid.h
-        self._lim = 1e12 * grid.L
-        self._alloc(0)
-        self._M = 0
-        self._ready = False
-        self._spread_k = _spread2 if d == 2 else _spread3
-        self._interp_k = _interp2 if d == 2 else _interp3
-        self._scale = 1.0 / grid.h ** d
-        self._F_shape = (0, d)
-        self._U_shape = (0, d)
-
-    def _alloc(self, cap):
-        d, w = self._dim, self.kernel.width
-        self._base_buf = np.zeros((cap, d), dtype=np.int32)
-        self._wts_buf = np.zeros((cap, d, w), dtype=np.float64)
-        self._tmp = np.zeros((2, cap * d), dtype=np.float64)
-
-    @property
-    def num_points(self):
-        """Number of Lagrangian points of the current :meth:`set_points` call."""
-        return self._M
+        self._reduce = comm is not None and comm.size > 1
 
     def set_points(self, X, strict=True):
         """Set the Lagrangian positions X (M, d) and compute their stencils (base indices and weights).
@@ -542,63 +496,32 @@ class Transfer:
         leave the others waiting) the points contribute nothing and False is returned, for the
         run's state check to report.
         """
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        d = self._dim
-        if X.ndim != 2 or X.shape[1] != d:
-            raise ParameterError("X", f"must be an array of shape (M, {d})", X.shape)
-        M = X.shape[0]
-        if M > self._base_buf.shape[0]:
-            self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
-        base = self._base_buf[:M]
-        wts = self._wts_buf[:M]
-        placed = _stencil(X, self._inv_h, self._N, self._kid, self._lim, self._tmp[0], self._tmp[1], base, wts)
+        X = self._positions(X)
+        placed, base, wts = self._stencil(X)
         if not placed:
-            if not strict:  # a run blowing up: no contributions from these points; state_check reports it
-                base[:] = 0
-                wts[:] = 0.0
-            else:
-                self._ready = False                          # the previous points are gone as well
-                self._M = 0
-                check(False, "X", "positions must be finite and within 1e12 box lengths of the origin",
-                      float(np.abs(X).max()))
-        self._M = M
-        self._base = base
-        self._wts = wts
-        self._F_shape = self._U_shape = (M, d)
-        self._ready = True
+            if strict:
+                self._lost(float(np.abs(X).max()))
+            base[:] = 0  # a run blowing up: no contributions from these points; state_check reports it
+            wts[:] = 0.0
+        self._placed(X.shape[0], base, wts)
         return placed
 
     def spread(self, F, out=None):
         """Grid force density f (d, N, .., N) from the nodal forces F (M, d) at the current points."""
-        if not self._ready:
-            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
-        F = np.ascontiguousarray(F, dtype=np.float64)
-        if F.shape != self._F_shape:
-            raise ParameterError("F", f"must have shape ({self._M}, {self._dim})", F.shape)
-        if out is None:
-            out = empty_grid(self.grid.vector_shape)         # aligned: the FFTW plans take it as is
-        elif (not isinstance(out, np.ndarray) or out.shape != self.grid.vector_shape
-              or out.dtype != np.float64 or not out.flags.c_contiguous):
-            raise ParameterError("out", f"must be a C-contiguous float64 array of shape {self.grid.vector_shape}",
-                                 getattr(out, "shape", out))
-        self._spread_k(F, self._base, self._wts, self._scale, out)
-        if self._comm_size > 1:
-            from mpi4py import MPI
+        self._check_ready()
+        F = self._forces(F)
+        out = self._out_array(out, self.grid.vector_shape, empty_grid)  # aligned: the FFTW plans take it as is
+        self._spread_loop(F, self._base, self._wts, self._scale, out)
+        if self._reduce:
             self.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out
 
     def interpolate(self, u, out=None):
         """Values U (M, d) at the current points of the grid field u (d, N, .., N)."""
-        if not self._ready:
-            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
+        self._check_ready()
         u = np.ascontiguousarray(u, dtype=np.float64)
         if u.shape != self.grid.vector_shape:
             raise ParameterError("u", f"must have shape {self.grid.vector_shape}", u.shape)
-        if out is None:
-            out = np.empty(self._U_shape, dtype=np.float64)
-        elif (not isinstance(out, np.ndarray) or out.shape != self._U_shape or out.dtype != np.float64
-              or not out.flags.c_contiguous):
-            raise ParameterError("out", f"must be a C-contiguous float64 array of shape ({self._M}, {self._dim})",
-                                 getattr(out, "shape", out))
-        self._interp_k(u, self._base, self._wts, out)
+        out = self._out_array(out, (self._M, self.grid.dim), np.empty)
+        self._interp_loop(u, self._base, self._wts, out)
         return out
