@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from mpi4py import MPI
 
 from ..errors import check
-from .distributed import available
+from .distributed import DistributedStokes, SlabTransfer, available
 from .stokes import PeriodicGrid, StokesFFT
 from .transfer import Transfer
 
@@ -62,8 +62,6 @@ class FluidCoupling:
         grid = PeriodicGrid(N=N, dim=dim, L=L)
         layout = choose_layout(layout, N, dim, comm, fft)
         if layout == "distributed":
-            from .distributed import DistributedStokes, SlabTransfer  # mpi4py-fft: only when asked for
-
             check(fft == "auto", "fft", "the distributed grid transforms with mpi4py-fft; leave the FFT at auto", fft)
             stokes = DistributedStokes(grid, mu, comm or MPI.COMM_WORLD)
             return cls(grid, stokes, SlabTransfer(grid, stokes, kernel), layout=layout)
