@@ -26,6 +26,11 @@ sys.path.insert(0, str(ROOT))
 
 from mpi4py import MPI  # noqa: E402
 
+from fem_poroib.cli import ArgumentParser, printer, run_main  # noqa: E402
+from fem_poroib.fluid import PeriodicGrid, StokesFFT  # noqa: E402
+from fem_poroib.fluid.distributed import DistributedStokes  # noqa: E402
+from fem_poroib.io import save_json_atomic  # noqa: E402
+
 
 def force(grid, slices):
     """f = (sin 2πy, sin 2πz or cos 2πx, cos 2πx sin 2πy) on the part of the grid given by ``slices``."""
@@ -43,11 +48,6 @@ def force(grid, slices):
 
 
 def main(argv=None):
-    from fem_poroib.cli import ArgumentParser, printer
-    from fem_poroib.fluid.distributed import DistributedStokes
-    from fem_poroib.fluid import PeriodicGrid, StokesFFT
-    from fem_poroib.io import save_json_atomic
-
     parser = ArgumentParser(prog="distributed_stokes.py", description=__doc__.splitlines()[0])
     parser.add_argument("--dim", type=int, choices=(2, 3), default=3)
     parser.add_argument("--N", type=int, default=128)
@@ -98,7 +98,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

@@ -29,7 +29,9 @@ import os
 import sys
 import time
 
+import numba
 import numpy as np
+import scipy
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -71,7 +73,7 @@ def fft_pair(S, fgrid, workers):
     g = S.grid
     axes = tuple(range(1, g.dim + 1))
     if S.backend == "fftw":
-        import pyfftw
+        import pyfftw  # optional: only where the solver uses it
 
         a = pyfftw.empty_aligned(g.vector_shape, dtype="float64")
         b = pyfftw.empty_aligned((g.dim,) + g.shape[:-1] + (g.N // 2 + 1,), dtype="complex128")
@@ -200,11 +202,13 @@ def main(argv=None):
                   f"{s['fft_pair']:>9.1f} {s['ratio']:>6.3f} {s['ratio_p']:>7.3f} {s['plan_ms']:>7.1f}",
                   flush=True)
     if a.json is not None:
-        meta = {"numpy": np.__version__, "scipy": __import__("scipy").__version__,
-                "numba": __import__("numba").__version__, "workers": a.workers, "seed": a.seed,
+        meta = {"numpy": np.__version__, "scipy": scipy.__version__,
+                "numba": numba.__version__, "workers": a.workers, "seed": a.seed,
                 "backends": backends}
         if fftw_available():
-            meta["pyfftw"] = __import__("pyfftw").__version__
+            import pyfftw  # optional, as above
+
+            meta["pyfftw"] = pyfftw.__version__
         with open(a.json, "w") as fh:
             json.dump({"meta": meta, "results": rows}, fh, indent=2)
     return 0

@@ -1,14 +1,24 @@
 """The slab-distributed grid (mpi4py-fft) gives the replicated grid's results: solver, transfer, whole runs, output, restart."""
 
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from helpers import launch
 
+from fem_poroib.cli import load_script
+from fem_poroib.fluid import choose_layout
 from fem_poroib.fluid.distributed import available
+from fem_poroib.io import checkpoint
+from fem_poroib.io.paraview import read_vti
 
 ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.skipif(not available(), reason="needs mpi4py-fft (python3-mpi4py-fft)")
@@ -45,8 +55,6 @@ def test_distributed_run_matches_the_serial_replicated_run(tmp_path, dim, N, t_e
     a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
     assert int(a["steps"]) == int(b["steps"]) > 5
     assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()  # measured 6e-14 (3-D)
-    from fem_poroib.io.paraview import read_vti
-
     last = sorted((tmp_path / "b").glob("fluid_*.pvti"))[-1]
     assert len(list((tmp_path / "b").glob(last.stem + "_p*.vti"))) == 2  # one piece per rank
     whole, pieces = read_vti(tmp_path / "a" / (last.stem + ".vti")), read_vti(last)
@@ -93,8 +101,6 @@ def test_slabs_thinner_than_the_ghost_layer_are_refused():
 
 
 def test_benchmark_checks_the_exact_solution(tmp_path):
-    import json
-
     path = tmp_path / "d.json"
     r = launch([ROOT / "benchmarks" / "distributed_stokes.py", "--dim", "3", "--N", "16", "--repeats", "1",
                 "--json", str(path)], nproc=2, timeout=300)
@@ -123,8 +129,6 @@ def test_scaling_benchmark_quick(tmp_path):
 
 def processes_with(text):
     """Process ids whose command line contains ``text`` (from /proc)."""
-    import os
-
     found = []
     for entry in os.listdir("/proc"):
         if entry.isdigit():
@@ -140,12 +144,6 @@ def processes_with(text):
 def test_killed_parallel_run_keeps_its_last_per_rank_checkpoint(tmp_path):
     """mpirun -n 2 on slabs, a per-rank checkpoint every 5 steps, SIGKILL to every process at some moment:
     the manifest names a complete step folder, and a restart from it reaches the straight run's state."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
     needs_mpirun()
     ck = tmp_path / "run.ckpt"
     args = ["--dim", "3", "--N", "16", "--dt", "1e-4", "--grid", "distributed"]
@@ -185,10 +183,6 @@ def test_killed_parallel_run_keeps_its_last_per_rank_checkpoint(tmp_path):
 
 def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_one(tmp_path, monkeypatch):
     """A crash after the rank files of a new checkpoint but before its manifest: restart finds the previous one."""
-    from fem_poroib.cli import load_script
-
-    from fem_poroib.io import checkpoint
-
     demo = load_script(RADIAL)
     sim, _ = demo.setup(N=16, dt=1e-3, problem=demo.RadialProblem(dim=3))
     ck = tmp_path / "run.ckpt"
@@ -216,10 +210,6 @@ def test_per_rank_checkpoint_interrupted_before_its_manifest_keeps_the_previous_
 
 
 def test_auto_layout_takes_the_distributed_grid_only_where_it_was_measured_faster():
-    from types import SimpleNamespace
-
-    from fem_poroib.fluid import choose_layout
-
     two, eight = SimpleNamespace(size=2), SimpleNamespace(size=8)
     assert choose_layout("auto", 256, 3, two) == "distributed"  # 1192 against 1498 ms per step (scaling.py)
     assert choose_layout("auto", 162, 3, two) == "distributed"

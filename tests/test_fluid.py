@@ -5,7 +5,7 @@ import pytest
 
 import fem_poroib.fluid.stokes as fluid
 from fem_poroib.errors import ParameterError
-from fem_poroib.fluid import PeriodicGrid, StokesFFT, fftw_available
+from fem_poroib.fluid import PeriodicGrid, StokesFFT, empty_grid, fftw_available
 
 TOL = 1e-13
 
@@ -305,7 +305,6 @@ def test_fftw_array_handling(dim, N):
     assert _rel(S.solve(fu), r2) < 1e-13 and _rel(S.solve(fs), r1) < 1e-13
     np.testing.assert_array_equal(fu, f2)
     np.testing.assert_array_equal(fs, f1)
-    from fem_poroib.fluid import empty_grid
     for out in (empty_grid(g.vector_shape), raw[1:].reshape(g.vector_shape).copy(),
                 np.empty((dim, 2 * N) + (N,) * (dim - 1))[:, ::2]):
         assert S.solve(f1, out=out) is out and _rel(out, r1) < 1e-13
