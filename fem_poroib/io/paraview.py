@@ -8,6 +8,8 @@
   series (rank 0 only: the grid is replicated).
 * :class:`CurveVTK` writes a closed curve (membrane, cortex) as a VTK PolyData polyline, one
   ``.vtp`` per snapshot and a ``.pvd`` collection (rank 0: curves are replicated).
+* :class:`ParaViewOutput` writes all of a system at once: the grid's velocity and pressure, each
+  curve and each network under its name (what the demos' ``--output DIR`` writes).
 
 Nothing is left half-written under a final name: the XDMF pair is written in a hidden
 ``.<name>.partial`` folder beside its destination and moved into place by ``close()`` (a run
@@ -18,6 +20,7 @@ killed before then leaves only that folder); every ``.vti`` file and every updat
 import base64
 import os
 import shutil
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -26,9 +29,10 @@ from dolfinx import fem
 from dolfinx.io import XDMFFile
 
 from ..errors import ParameterError
+from ..structures import Curve, Network
 from .files import save_bytes_atomic
 
-__all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "read_vti", "read_vtp"]
+__all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
 
 
 class NetworkXDMF:
@@ -234,10 +238,38 @@ class CurveVTK(_Collection):
         return self._add(t, xml)
 
 
+class ParaViewOutput:
+    """A system's ParaView files in ``folder``: ``<name>.xdmf`` for each network of ``structures``
+    (name → structure), ``<name>.pvd`` for each curve, and ``fluid.pvd`` for the grid's velocity and
+    pressure if the system has a fluid.
+
+    With ``force_density`` the networks' files also hold their force density F = F̃/dA.  ``write``
+    is collective; ``close`` moves the networks' files into place and returns their paths.
+    """
+
+    def __init__(self, system, structures, folder, force_density=False):
+        comm = system.comm
+        fluid = system.fluid
+        self.system = system
+        self.networks = [NetworkXDMF(s, folder, name, system=system if force_density else None)
+                         for name, s in structures.items() if isinstance(s, Network)]
+        self.curves = [CurveVTK(s, folder, name, comm) for name, s in structures.items() if isinstance(s, Curve)]
+        self.fluid = None if fluid is None else GridVTK(fluid.grid, folder, "fluid", comm, fluid.local_slice)
+
+    def write(self, t, fields=None):
+        """One snapshot at time t; ``fields``: the grid's (u, p) if already computed, else they are solved for."""
+        for w in self.networks + self.curves:
+            w.write(t)
+        if self.fluid is not None:
+            u, p = self.system.pressure() if fields is None else fields
+            self.fluid.write(t, u, p)
+
+    def close(self):
+        return [w.close() for w in self.networks]
+
+
 def read_vti(path):
     """Read back a ``.vti`` or ``.pvti`` written by :class:`GridVTK`: dict name → array in our [c, i, j(, k)] layout."""
-    import xml.etree.ElementTree as ET
-
     path = Path(path)
     root = ET.parse(path).getroot()
     if root.get("type") == "PImageData":  # the pieces of a distributed grid (overlapping by one plane)
@@ -280,7 +312,6 @@ def read_vti(path):
 
 def read_vtp(path):
     """Read back a ``.vtp`` written by :class:`CurveVTK`: (points (n, 3), stretch (n,), connectivity)."""
-    import xml.etree.ElementTree as ET
 
     def array(da):
         raw = base64.b64decode(da.text.strip())
