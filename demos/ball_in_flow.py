@@ -36,16 +36,17 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import meshes
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_integrator_argument, add_output_arguments, check_outputs,
-                            parse_dt, printer, quiet_logging, run_main, save_summary)
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_integrator_argument, add_output_arguments,
+                            check_outputs, final_time, printer, quiet_logging, run_main, run_record, save_summary,
+                            time_step, within)
 from fem_poroib.errors import check
+from fem_poroib.fluid import FluidCoupling
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
-from fem_poroib.stepping import Simulation
 from fem_poroib.io import save_figure_atomic
-from fem_poroib.io.paraview import GridVTK, NetworkXDMF
+from fem_poroib.io.paraview import ParaViewOutput
+from fem_poroib.stepping import Simulation
 from fem_poroib.structures import Network
 from fem_poroib.system import Body, ImmersedSystem
-from fem_poroib.fluid import FluidCoupling
 
 CENTER = np.array([0.5, 0.5, 0.5])
 R = 0.2
@@ -80,13 +81,26 @@ def network_mesh(shape, N, comm):
     return meshes.ball(comm, R=R, center=tuple(CENTER), h=1.0 / N)
 
 
-def build(model, N, U0, comm, grid="auto", shape="ball"):
+def setup(model="poroelastic", shape="ball", N=32, U0=0.5, dt=None, sample=0.02, integrator="explicit-euler",
+          grid="auto", comm=MPI.COMM_WORLD, **run):
+    """The network in the shear flow and its run: (Simulation, network, force).
+
+    ``dt=None``: half the estimated explicit limit, at most half of ``sample`` (the immersed ball
+    is slow to relax: the flow sets its step); ``run`` holds further
+    :class:`~fem_poroib.stepping.Simulation` keywords (``t_end``, ``progress_every``, ``failure_path``).
+    """
+    check(isinstance(N, int) and 16 <= N <= 96 and N % 2 == 0, "N", "must be even and in [16, 96]", N)
     net = Network(network_mesh(shape, N, comm))
     force = HyperelasticForce(net, contracting_neo_hookean(MU_E, LAMBDA_E, g=1.0))
     fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm, layout=grid)
     fluid.body_force = shear_force(fluid, U0, MU)
     body = Body(net, XI if model == "poroelastic" else None, "network")
-    return ImmersedSystem([body], [force], fluid=fluid, comm=comm), net, force
+    system = ImmersedSystem([body], [force], fluid=fluid, comm=comm)
+    options = dict(integrator=integrator, check_every=10, **run)
+    sim = Simulation(system, dt=dt, **options)
+    if dt is None and sim.dt > sample / 2:
+        sim = Simulation(system, dt=sample / 2, **options)
+    return sim, net, force
 
 
 # -
@@ -117,94 +131,12 @@ def motion(system, net):
 
 # -
 
-# ## Running it
+# ## Figure (rank 0)
 
 
 # +
-def main(argv=None):
-    quiet_logging()
-    parser = ArgumentParser(prog="ball_in_flow.py", description="a contracting poroelastic ball in a shear flow (3-D)")
-    parser.add_argument("--model", choices=MODELS, default="poroelastic")
-    parser.add_argument("--shape", choices=SHAPES, default="ball",
-                        help=f"ball (R = {R}) or ellipsoid (semi-axes {SEMI_AXES}, long axis along the flow)")
-    parser.add_argument("--N", type=int, default=32, help="grid points per direction (even, 16..96)")
-    parser.add_argument("--t-end", dest="t_end", type=float, default=1.0)
-    parser.add_argument("--U0", type=float, default=0.5, help="amplitude of the shear flow (its rate is 2π U0)")
-    parser.add_argument("--dt", default="auto",
-                        help="time step, or auto (half the estimated explicit limit, at most half of --sample)")
-    parser.add_argument("--sample", type=float, default=0.02, help="time between measurements (and g updates)")
-    parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
-    add_integrator_argument(parser)
-    add_grid_argument(parser)
-    add_output_arguments(parser, "out/ball", "network, fluid")
-    args = parser.parse_args(argv)
-    check(isinstance(args.N, int) and 16 <= args.N <= 96 and args.N % 2 == 0, "N", "must be even and in [16, 96]",
-          args.N)
-    check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "must be finite and > 0", args.t_end)
-    check(math.isfinite(args.U0) and 0 <= args.U0 <= 10, "U0", "must be in [0, 10]", args.U0)
-    check(math.isfinite(args.sample) and 0 < args.sample <= args.t_end, "sample", "must be in (0, t-end]",
-          args.sample)
-    dt = parse_dt(args.dt)
-    check(dt is None or (math.isfinite(dt) and 0 < dt <= args.sample), "dt", "must be auto or in (0, sample]", args.dt)
-    comm = MPI.COMM_WORLD
-    say = printer(comm)
-    out = check_outputs(args, comm)
-    system, net, force = build(args.model, args.N, args.U0, comm, args.grid, args.shape)
-    options = dict(integrator=args.integrator or "explicit-euler", progress_every=args.progress, check_every=10,
-                   failure_path=str(out / f"{args.shape}_{args.model}.last_good.npz"), t_end=args.t_end)
-    sim = Simulation(system, dt=dt, **options)
-    if dt is None and sim.dt > args.sample / 2:  # the immersed ball is slow to relax: let the flow set the step
-        sim = Simulation(system, dt=args.sample / 2, **options)
-    say(f"{args.shape} in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
-        f"{2 * math.pi * args.U0:.3g}; {sim.integrator.label()}, dt = {sim.dt:.3g}")
-    writers = None
-    if args.output:
-        writers = (NetworkXDMF(net, args.output, "network", system=system),
-                   GridVTK(system.fluid.grid, args.output, "fluid", comm, system.fluid.local_slice))
-    V0 = volume(net)
-    rows = []
-
-    def record(t):
-        rel, omega = motion(system, net)
-        rows.append({"t": t, "g": active_strain(t), "volume_ratio": volume(net) / V0, "relative_speed": rel,
-                     "angular_velocity_z": omega})
-        if writers:
-            writers[0].write(t)
-            u, p = system.pressure()
-            writers[1].write(t, u, p)
-
-    record(0.0)
-    n = max(1, round(args.t_end / args.sample))
-    wall0 = time.perf_counter()
-    with sim.interruptible():
-        for i in range(1, n + 1):
-            force.set_parameter("g", active_strain(sim.t))  # piecewise constant over each sample
-            sim.advance_to(i * args.t_end / n)
-            record(sim.t)
-    if writers:
-        writers[0].close()
-    last = rows[-1]
-    gamma = 2 * math.pi * args.U0
-    summary = {"model": args.model, "shape": args.shape, "N": args.N, "nodes": net.n_global, "U0": args.U0, "shear_rate": gamma,
-               "g_end": G_END, "rest_volume_ratio": G_END**3, "volume_ratio_end": last["volume_ratio"],
-               "min_volume_ratio": min(r["volume_ratio"] for r in rows),
-               "angular_velocity_z_end": last["angular_velocity_z"],
-               "angular_velocity_over_half_shear": last["angular_velocity_z"] / (gamma / 2) if gamma else None,
-               "mean_relative_speed": float(np.mean([r["relative_speed"] for r in rows[1:]])),
-               "dt": sim.dt, "steps": sim.step_count, "wall_s": sim.wall, "ranks": comm.size,
-               "integrator": sim.integrator.name, "measured_wall_s": time.perf_counter() - wall0, "history": rows}
-    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s; volume {100 * last['volume_ratio']:.1f}% of the start "
-        f"(rest state {100 * G_END**3:.0f}%), angular velocity {last['angular_velocity_z']:.3g} "
-        f"(γ̇/2 = {gamma / 2:.3g}), mean |network − fluid| speed {summary['mean_relative_speed']:.3g}")
-    if comm.rank == 0:
-        save_summary(args, out, f"{args.shape}_{args.model}", summary)
-        plot(summary, out / f"{args.shape}_{args.model}.png")
-        print(f"wrote {out}/{args.shape}_{args.model}.json and .png")
-    return 0
-
-
 def plot(summary, path):
-    import matplotlib
+    import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -225,6 +157,89 @@ def plot(summary, path):
     fig.suptitle(f"{summary['model']} ball in a shear flow", fontsize=10)
     fig.tight_layout()
     save_figure_atomic(fig, path)
+
+
+# -
+
+# ## Running it
+
+
+# +
+def parse(argv):
+    parser = ArgumentParser(prog="ball_in_flow.py", description="a contracting poroelastic ball in a shear flow (3-D)")
+    parser.add_argument("--model", choices=MODELS, default="poroelastic")
+    parser.add_argument("--shape", choices=SHAPES, default="ball",
+                        help=f"ball (R = {R}) or ellipsoid (semi-axes {SEMI_AXES}, long axis along the flow)")
+    parser.add_argument("--N", type=int, default=32, help="grid points per direction (even, 16..96)")
+    parser.add_argument("--t-end", dest="t_end", type=float, default=1.0)
+    parser.add_argument("--U0", type=float, default=0.5, help="amplitude of the shear flow (its rate is 2π U0)")
+    parser.add_argument("--dt", default="auto",
+                        help="time step, or auto (half the estimated explicit limit, at most half of --sample)")
+    parser.add_argument("--sample", type=float, default=0.02, help="time between measurements (and g updates)")
+    parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
+    add_integrator_argument(parser)
+    add_grid_argument(parser)
+    add_output_arguments(parser, "out/ball", "network, fluid")
+    args = parser.parse_args(argv)
+    final_time(args.t_end)
+    check(math.isfinite(args.U0) and 0 <= args.U0 <= 10, "U0", "must be in [0, 10]", args.U0)
+    within(args.sample, "sample", args.t_end, "t-end")
+    args.dt = time_step(args.dt, args.sample, "sample")
+    return args
+
+
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
+    comm = MPI.COMM_WORLD
+    say = printer(comm)
+    out = check_outputs(args, comm)
+    stem = f"{args.shape}_{args.model}"
+    sim, net, force = setup(args.model, args.shape, args.N, args.U0, args.dt, args.sample,
+                            args.integrator or "explicit-euler", args.grid, comm, progress_every=args.progress,
+                            failure_path=str(out / f"{stem}.last_good.npz"), t_end=args.t_end)
+    system = sim.system
+    say(f"{args.shape} in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
+        f"{2 * math.pi * args.U0:.3g}; {sim.integrator.label()}, dt = {sim.dt:.3g}")
+    output = ParaViewOutput(system, {"network": net}, args.output, force_density=True) if args.output else None
+    V0 = volume(net)
+    rows = []
+
+    def record(t):
+        rel, omega = motion(system, net)
+        rows.append({"t": t, "g": active_strain(t), "volume_ratio": volume(net) / V0, "relative_speed": rel,
+                     "angular_velocity_z": omega})
+        if output:
+            output.write(t)
+
+    record(0.0)
+    n = max(1, round(args.t_end / args.sample))
+    wall0 = time.perf_counter()
+    with sim.interruptible():
+        for i in range(1, n + 1):
+            force.set_parameter("g", active_strain(sim.t))  # piecewise constant over each sample
+            sim.advance_to(i * args.t_end / n)
+            record(sim.t)
+    if output:
+        output.close()
+
+    last = rows[-1]
+    gamma = 2 * math.pi * args.U0
+    summary = {"model": args.model, "shape": args.shape, "N": args.N, "nodes": net.n_global, "U0": args.U0, "shear_rate": gamma,
+               "g_end": G_END, "rest_volume_ratio": G_END**3, "volume_ratio_end": last["volume_ratio"],
+               "min_volume_ratio": min(r["volume_ratio"] for r in rows),
+               "angular_velocity_z_end": last["angular_velocity_z"],
+               "angular_velocity_over_half_shear": last["angular_velocity_z"] / (gamma / 2) if gamma else None,
+               "mean_relative_speed": float(np.mean([r["relative_speed"] for r in rows[1:]])),
+               **run_record(sim, time.perf_counter() - wall0), "history": rows}
+    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s; volume {100 * last['volume_ratio']:.1f}% of the start "
+        f"(rest state {100 * G_END**3:.0f}%), angular velocity {last['angular_velocity_z']:.3g} "
+        f"(γ̇/2 = {gamma / 2:.3g}), mean |network − fluid| speed {summary['mean_relative_speed']:.3g}")
+    if comm.rank == 0:
+        save_summary(args, out, stem, summary)
+        plot(summary, out / f"{stem}.png")
+        print(f"wrote {out}/{stem}.json and .png")
+    return 0
 
 
 if __name__ == "__main__":

@@ -16,7 +16,12 @@
 #   largest magnitude over the run (Fig. 8), and the time of its peak;
 # * the bleb height (largest distance of the membrane from the centre within |θ| < π/4, minus
 #   its initial radius) and the area the membrane encloses (conserved by an IB membrane);
-# * snapshots of the membrane, the cortex and the pressure (Fig. 7).
+# * snapshots of the membrane, the cortex and the pressure (Fig. 7);
+#
+# and with `--output DIR`, every `--output-every` seconds of simulated time, ParaView files: the
+# velocity and the pressure on the grid (`fluid.pvd`, VTK ImageData), each curve as a polyline
+# coloured by its stretch (`membrane.pvd`, `cortex.pvd`) and the cytoskeleton's displacement
+# (`cytoskeleton.xdmf`).
 #
 #     python3 demos/bleb.py --model poroelastic [--t-end 20] [--json out/bleb.json] [--out out/bleb]
 
@@ -28,18 +33,46 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, printer, quiet_logging, run_main, save_summary,
-                            scene_changes)
+from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_scene_arguments, check_outputs, final_time,
+                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes,
+                            scene_simulation, within)
 from fem_poroib.errors import check
-from fem_poroib.stepping import Simulation
+from fem_poroib.fluid import Transfer
 from fem_poroib.io import save_figure_atomic
+from fem_poroib.io.paraview import ParaViewOutput
 from fem_poroib.scene import build, load_scene
+from fem_poroib.structures import Curve
 
 HERE = Path(__file__).resolve().parent
 SCENES = {"viscous": HERE / "bleb_viscous.toml", "poroelastic": HERE / "bleb_poroelastic.toml"}
 CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a failed check goes back to the last good one)
 PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
+# -
+
+# ## The scene
+#
+# The scene file lists everything the run contains; `build` makes it, and the run is its
+# system stepped with the scene's integrator.  `setup` is what a test or a notebook calls:
+#
+#     built, sim, recorder = setup("viscous", t_end=0.2)
+#     sim.advance_to(0.1); recorder.sample(sim.t)
+
+
+# +
+def setup(model="poroelastic", sets=(), integrator=None, t_end=None, dt=None, comm=MPI.COMM_WORLD, **run):
+    """The scene ``model`` with the ``--set`` changes ``sets`` (and ``integrator``), built:
+    (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
+    further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
+    scene = load_scene(SCENES[model], scene_changes(sets, integrator))
+    t_end = final_time(scene.time.t_end if t_end is None else t_end)
+    dt = scene.time.dt if dt is None else dt
+    if dt is not None:
+        within(dt, "dt", t_end, "t-end")
+    built = build(scene, comm)
+    sim = scene_simulation(built, dt, check_every=CHECK_EVERY, t_end=t_end, **run)
+    return built, sim, Recorder(built)
+
+
 # -
 
 # ## Measurements
@@ -63,8 +96,6 @@ class Recorder:
         self.inside, self.outside = r < 0.5 * r0, r > 1.3 * r0
         self.r0 = r0
         self.front_sector = np.abs(self.membrane.theta) < math.pi / 4
-        from fem_poroib.fluid.transfer import Transfer
-
         self.probe = Transfer(grid, system.fluid.transfer.kernel)
         self.probe.set_points(np.array([self.center + [PROBE, 0.0], self.center - [PROBE, 0.0]]))
         self.area0 = self.membrane.enclosed_area()
@@ -103,45 +134,13 @@ class Recorder:
 
 # -
 
-# ## ParaView files
-#
-# `--output DIR` writes, every `--output-every` seconds of simulated time, the velocity and the
-# pressure on the grid (`fluid.pvd`, VTK ImageData), each curve as a polyline coloured by its
-# stretch (`membrane.pvd`, `cortex.pvd`) and the cytoskeleton's displacement (`cytoskeleton.xdmf`).
-
-
-# +
-class Outputs:
-    def __init__(self, built, folder, comm):
-        from fem_poroib.io.paraview import CurveVTK, GridVTK, NetworkXDMF
-        from fem_poroib.structures import Network
-
-        system = built.system
-        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm, system.fluid.local_slice)
-        self.curves = [CurveVTK(s, folder, name, comm) for name, s in built.structures.items()
-                       if not isinstance(s, Network)]
-        self.networks = [NetworkXDMF(s, folder, name) for name, s in built.structures.items()
-                         if isinstance(s, Network)]
-
-    def write(self, t, u, p):
-        self.fluid.write(t, u, p)
-        for w in self.curves + self.networks:
-            w.write(t)
-
-    def close(self):
-        for w in self.networks:
-            w.close()
-
-
-# -
-
 # ## Figures (rank 0)
 
 
 # +
 def plot(recorder, grid, out, model):
     """Pressure, membrane and cortex at the snapshot times (cf. Fig. 7) and the front−rear curve (Fig. 8)."""
-    import matplotlib
+    import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -172,10 +171,9 @@ def plot(recorder, grid, out, model):
 
 
 # +
-def main(argv=None):
-    quiet_logging()
+def parse(argv):
     parser = ArgumentParser(prog="bleb.py", description="the blebbing cell of Sec. 4.1")
-    parser.add_argument("--model", choices=sorted(SCENES), default="poroelastic")
+    add_scene_arguments(parser, SCENES, "poroelastic")
     parser.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (s; default: the scene's)")
     parser.add_argument("--dt", type=float, default=None, help="time step (s; default: the scene's)")
     parser.add_argument("--sample", type=float, default=0.05, help="time between measurements (s)")
@@ -183,36 +181,40 @@ def main(argv=None):
     add_output_arguments(parser, "out/bleb", "fluid, curves, network")
     parser.add_argument("--output-every", dest="output_every", type=float, default=None,
                         help="simulated time between ParaView snapshots (s; a multiple of --sample; default 1 s)")
-    add_integrator_argument(parser)
-    add_set_argument(parser)
-    args = parser.parse_args(argv)
-    scene = load_scene(SCENES[args.model], scene_changes(args))
-    t_end = scene.time.t_end if args.t_end is None else args.t_end
-    dt = scene.time.dt if args.dt is None else args.dt
-    check(math.isfinite(t_end) and t_end > 0, "t-end", "final time must be finite and > 0", t_end)
-    check(dt is None or (math.isfinite(dt) and 0 < dt <= t_end), "dt", "must be finite, > 0 and <= t-end", dt)
-    check(math.isfinite(args.sample) and 0 < args.sample <= t_end, "sample", "must be in (0, t-end]", args.sample)
-    if args.output_every is None:
-        every = max(1, round(1.0 / args.sample))
-    else:
-        every = round(args.output_every / args.sample) if math.isfinite(args.output_every) else 0
-        check(every >= 1 and abs(every * args.sample - args.output_every) <= 1e-9 * args.output_every,
-              "output-every", "must be a positive multiple of --sample", args.output_every)
+    return parser.parse_args(argv)
+
+
+def snapshot_every(output_every, sample):
+    """Samples between ParaView snapshots: ``output_every`` (default 1 s) as a whole number of samples."""
+    if output_every is None:
+        return max(1, round(1.0 / sample))
+    every = round(output_every / sample) if math.isfinite(output_every) else 0
+    check(every >= 1 and abs(every * sample - output_every) <= 1e-9 * output_every,
+          "output-every", "must be a positive multiple of --sample", output_every)
+    return every
+
+
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
     comm = MPI.COMM_WORLD
     say = printer(comm)
     out = check_outputs(args, comm)
-    built = build(scene, comm)
-    sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
-                     failure_path=str(out / f"bleb_{args.model}.last_good.npz"), t_end=t_end, **scene.time.stepping())
-    names = ", ".join(f"{b.name} ({b.structure.n_owned if hasattr(b.structure, 'seg0') else b.structure.n_global})"
+    built, sim, recorder = setup(args.model, args.set, args.integrator, args.t_end, args.dt, comm,
+                                 progress_every=args.progress,
+                                 failure_path=str(out / f"bleb_{args.model}.last_good.npz"))
+    t_end = sim.t_end
+    within(args.sample, "sample", t_end, "t-end")
+    every = snapshot_every(args.output_every, args.sample)
+    names = ", ".join(f"{b.name} ({b.structure.n if isinstance(b.structure, Curve) else b.structure.n_global})"
                       for b in built.system.bodies)
-    say(f"{scene.name}: {names}; {sim.integrator.label()}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
-    recorder = Recorder(built)
+    say(f"{built.scene.name}: {names}; {sim.integrator.label()}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
+
     u, p = recorder.sample(0.0)
     recorder.snapshot(0.0, p)
-    outputs = Outputs(built, args.output, comm) if args.output else None
-    if outputs:
-        outputs.write(0.0, u, p)
+    output = ParaViewOutput(built.system, built.structures, args.output) if args.output else None
+    if output:
+        output.write(0.0, (u, p))
     n_samples = max(1, round(t_end / args.sample))
     snap_at = {max(1, round(f * n_samples)) for f in (0.05, 0.25, 1.0)}  # t = 1, 5, 20 s of a 20 s run
     wall0 = time.perf_counter()
@@ -223,14 +225,14 @@ def main(argv=None):
                 u, p = recorder.sample(sim.t)
                 if i in snap_at:
                     recorder.snapshot(sim.t, p)
-                if outputs and (i % every == 0 or i == n_samples):
-                    outputs.write(sim.t, u, p)
+                if output and (i % every == 0 or i == n_samples):
+                    output.write(sim.t, (u, p))
     finally:
-        if outputs:
-            outputs.close()  # what was written so far stays readable
+        if output:
+            output.close()  # what was written so far stays readable
+
     summary = recorder.summary()
-    summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
-                   measured_wall_s=time.perf_counter() - wall0, integrator=sim.integrator.name,
+    summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0),
                    stages=sim.integrator.stages or 1, ms_per_step=sim.ms_per_step())
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"pressure jump {summary['pressure_jump_initial']:.4g} -> {summary['pressure_jump_final']:.4g} "

@@ -12,8 +12,9 @@
 #     Δp ≈ (γ + k(π a / ℓ₀ − 1)) / a.
 #
 # If the cell's pressure jump stays above the largest Δp no steady bleb exists: the bleb keeps
-# growing, fed by cytosol from inside the cortex, which shrinks (the membrane keeps its area).  This script evaluates Δp_max for a bleb scene and compares it with
-# the pressure jumps that `demos/bleb.py` measured (its JSON summaries, if given).
+# growing, fed by cytosol from inside the cortex, which shrinks (the membrane keeps its area).
+# This script evaluates Δp_max for a bleb scene and compares it with the pressure jumps that
+# `demos/bleb.py` measured (its JSON summaries, if given).
 #
 #     python3 demos/bleb_balance.py [--scene demos/bleb_viscous.toml] [out/bleb/bleb_*.json ...]
 
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_poroib.cli import ArgumentParser, run_main
+from fem_poroib.cli import ArgumentParser, printer, run_main
 from fem_poroib.errors import ParameterError
 from fem_poroib.scene import load_scene
 
@@ -52,7 +53,17 @@ def largest_bleb_pressure(scene):
     return float(best), a, l0
 
 
+def setup(scene=HERE / "bleb_viscous.toml"):
+    """The bleb scene file ``scene``, loaded, and the largest pressure its bleb can hold:
+    (scene, Δp_max, a, ℓ₀)."""
+    scene = load_scene(scene)
+    return (scene, *largest_bleb_pressure(scene))
+
+
 # -
+
+# ## Against the measured pressure jumps
+
 
 # +
 def main(argv=None):
@@ -60,10 +71,10 @@ def main(argv=None):
     parser.add_argument("--scene", default=str(HERE / "bleb_viscous.toml"))
     parser.add_argument("summaries", nargs="*", help="JSON summaries written by demos/bleb.py")
     args = parser.parse_args(argv)
-    scene = load_scene(args.scene)
-    dp, a, l0 = largest_bleb_pressure(scene)
-    print(f"{scene.name}: cut chord 2a = {2 * a:.3f} µm, cut membrane length {l0:.3f} µm; "
-          f"the largest pressure jump a bleb can hold is {dp:.2f} pN/µm²")
+    say = printer()
+    scene, dp, a, l0 = setup(args.scene)
+    say(f"{scene.name}: cut chord 2a = {2 * a:.3f} µm, cut membrane length {l0:.3f} µm; "
+        f"the largest pressure jump a bleb can hold is {dp:.2f} pN/µm²")
     for path in args.summaries:
         try:
             s = json.loads(Path(path).read_text())
@@ -71,7 +82,7 @@ def main(argv=None):
             raise ParameterError("summaries", f"not a readable JSON summary ({exc})", path) from None
         start, end = s["pressure_jump_initial"], s["pressure_jump_final"]
         verdict = "a bleb can stop" if end < dp else "no steady bleb: it keeps growing"
-        print(f"  {s.get('model', path)}: pressure jump {start:.2f} -> {end:.2f} pN/µm² ({verdict})")
+        say(f"  {s.get('model', path)}: pressure jump {start:.2f} -> {end:.2f} pN/µm² ({verdict})")
     return 0
 
 

@@ -35,17 +35,44 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import (ArgumentParser, add_integrator_argument, add_output_arguments, add_set_argument,
-                            check_outputs, printer, quiet_logging, run_main, save_summary,
-                            scene_changes)
+from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_scene_arguments, check_outputs, phases,
+                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes,
+                            scene_simulation, time_step, within)
 from fem_poroib.errors import check
-from fem_poroib.stepping import Simulation
 from fem_poroib.io import save_figure_atomic
+from fem_poroib.io.paraview import ParaViewOutput
 from fem_poroib.scene import build, load_scene
 
 HERE = Path(__file__).resolve().parent
 SCENES = {"poroelastic": HERE / "crawl_poroelastic.toml", "elastic": HERE / "crawl_elastic.toml"}
 CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a failed check goes back to the last good one)
+# -
+
+# ## The scene
+#
+# The scene file lists everything the run contains; `build` makes it, and the run is its
+# system stepped with the scene's integrator over whole contraction periods.  `setup` is what a
+# test or a notebook calls:
+#
+#     built, sim, recorder = setup("elastic", periods=0.2)
+#     sim.advance_to(10.0); recorder.sample(sim.t)
+
+
+# +
+def setup(model="poroelastic", sets=(), integrator=None, periods=2.0, dt=None, comm=MPI.COMM_WORLD, **run):
+    """The scene ``model`` with the ``--set`` changes ``sets`` (and ``integrator``), built, for ``periods``
+    contraction periods: (built scene, Simulation, Recorder).  ``dt``: a number, ``"auto"`` (half the
+    estimated stable step) or None (the scene's); ``run`` holds further
+    :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
+    scene = load_scene(SCENES[model], scene_changes(sets, integrator))
+    check(math.isfinite(periods) and periods > 0, "periods", "must be finite and > 0", periods)
+    t_end = periods * scene.adhesions[0].period
+    dt = scene.time.dt if dt is None else time_step(dt, t_end, "run length")
+    built = build(scene, comm)
+    sim = scene_simulation(built, dt, check_every=CHECK_EVERY, t_end=t_end, **run)
+    return built, sim, Recorder(built)
+
+
 # -
 
 # ## Measurements
@@ -76,13 +103,14 @@ class Recorder:
         self.rows, self.traction = [], []
         self.links = built.links[0] if built.links else None  # membrane–network links, if any
         self.max_gap = 0.0
+        self.min_jacobian = math.inf
 
     def membrane_gap(self):
         """Largest distance between a membrane point and its network node (collective)."""
         link = self.links
         if link is None:
             return 0.0
-        Xa, Xb = link._positions(link.a), link._positions(link.b)
+        Xa, Xb = (s.positions_into(np.empty((s.n_owned, s.dim))) for s in (link.a, link.b))
         local = float(np.linalg.norm(Xa[link.ia] - Xb[link.ib], axis=1).max()) if len(link.ia) else 0.0
         return self.comm.allreduce(local, op=MPI.MAX)
 
@@ -100,7 +128,7 @@ class Recorder:
     def sample(self, t):
         c = self.centroid()
         self.rows.append((t, float(c[0]), float(c[1])))
-        self.min_jacobian = min(getattr(self, "min_jacobian", math.inf), self.net.min_jacobian())
+        self.min_jacobian = min(self.min_jacobian, self.net.min_jacobian())
         self.max_gap = max(self.max_gap, self.membrane_gap())
         self.traction.append(self.longitudinal_traction())
 
@@ -131,39 +159,12 @@ class Recorder:
 
 # -
 
-# ## ParaView files (`--output DIR`)
-
-
-# +
-class Outputs:
-    def __init__(self, built, folder, comm):
-        from fem_poroib.io.paraview import CurveVTK, GridVTK, NetworkXDMF
-
-        system = built.system
-        self.fluid = GridVTK(system.fluid.grid, folder, "fluid", comm, system.fluid.local_slice) if system.fluid is not None else None
-        self.curves = [CurveVTK(built.structures[c.name], folder, c.name, comm) for c in built.scene.curves]
-        self.network = NetworkXDMF(built.structures["cytoskeleton"], folder, "cytoskeleton")
-        self.system = system
-
-    def write(self, t):
-        if self.fluid is not None:
-            u, p = self.system.pressure()
-            self.fluid.write(t, u, p)
-        for w in self.curves + [self.network]:
-            w.write(t)
-
-    def close(self):
-        self.network.close()
-
-
-# -
-
 # ## Figures (rank 0)
 
 
 # +
 def plot(built, recorder, summary, snapshots, out, model):
-    import matplotlib
+    import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -195,10 +196,9 @@ def plot(built, recorder, summary, snapshots, out, model):
 
 
 # +
-def main(argv=None):
-    quiet_logging()
+def parse(argv):
     parser = ArgumentParser(prog="crawl.py", description="the crawling Physarum cell of Sec. 4.2")
-    parser.add_argument("--model", choices=sorted(SCENES), default="poroelastic")
+    add_scene_arguments(parser, SCENES, "poroelastic")
     parser.add_argument("--periods", type=float, default=2.0, help="contraction periods to run (default 2)")
     parser.add_argument("--dt", default=None,
                         help="time step in s, or auto (half the stable step estimated by power iteration, rounded "
@@ -207,39 +207,29 @@ def main(argv=None):
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_output_arguments(parser, "out/crawl", "network, membrane, fluid")
     parser.add_argument("--snapshots", type=int, default=5, help="network snapshots in the figure")
-    add_integrator_argument(parser)
-    add_set_argument(parser)
     args = parser.parse_args(argv)
-    scene = load_scene(SCENES[args.model], scene_changes(args))
-    period = scene.adhesions[0].period
-    check(math.isfinite(args.periods) and args.periods > 0, "periods", "must be finite and > 0", args.periods)
-    t_end = args.periods * period
-    if args.dt == "auto":
-        dt = None
-    elif args.dt is None:
-        dt = scene.time.dt
-    else:
-        try:
-            dt = float(args.dt)
-        except ValueError:
-            dt = math.nan
-        check(math.isfinite(dt) and 0 < dt <= t_end, "dt", "must be auto or a number in (0, run length]", args.dt)
-    check(math.isfinite(args.sample) and 0 < args.sample <= t_end, "sample", "must be in (0, run length]",
-          args.sample)
     check(1 <= args.snapshots <= 20, "snapshots", "must be in 1..20", args.snapshots)
+    return args
+
+
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
     comm = MPI.COMM_WORLD
     say = printer(comm)
     out = check_outputs(args, comm)
-    built = build(scene, comm)
-    sim = Simulation(built.system, dt=dt, progress_every=args.progress, check_every=CHECK_EVERY,
-                     failure_path=str(out / f"crawl_{args.model}.last_good.npz"), t_end=t_end, **scene.time.stepping())
+    built, sim, recorder = setup(args.model, args.set, args.integrator, args.periods, args.dt, comm,
+                                 progress_every=args.progress,
+                                 failure_path=str(out / f"crawl_{args.model}.last_good.npz"))
+    t_end, period = sim.t_end, built.scene.adhesions[0].period
+    within(args.sample, "sample", t_end, "run length")
     net = built.structures["cytoskeleton"]
     stable = f" (estimated stable dt {sim.dt_stable:.3g})" if sim.dt_stable else ""
-    say(f"{scene.name}: network {net.n_global} nodes" + "".join(f", {c.name} {built.structures[c.name].n} points"
-                                                               for c in scene.curves)
+    say(f"{built.scene.name}: network {net.n_global} nodes" + "".join(f", {c.name} {built.structures[c.name].n} points"
+                                                                     for c in built.scene.curves)
         + f"; {sim.integrator.label()}, dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
         f"(forward Euler on the adhesion points alone would need dt < {built.structures['adhesion'].stable_dt():.2g} s)")
-    recorder = Recorder(built)
+
     recorder.sample(0.0)
     n_samples = max(1, round(t_end / args.sample))
     snap_at = set(np.linspace(0, n_samples, args.snapshots).round().astype(int).tolist())
@@ -252,10 +242,10 @@ def main(argv=None):
             snapshots.append((round(t, 6), X, M))
 
     snapshot(0.0)
-    outputs = Outputs(built, args.output, comm) if args.output else None
+    output = ParaViewOutput(built.system, built.structures, args.output) if args.output else None
     try:
-        if outputs:
-            outputs.write(0.0)
+        if output:
+            output.write(0.0)
         wall0 = time.perf_counter()
         with sim.interruptible():
             for i in range(1, n_samples + 1):
@@ -263,21 +253,19 @@ def main(argv=None):
                 recorder.sample(sim.t)
                 if i in snap_at:
                     snapshot(sim.t)
-                    if outputs:
-                        outputs.write(sim.t)
+                    if output:
+                        output.write(sim.t)
     finally:
-        if outputs:
-            outputs.close()
+        if output:
+            output.close()
+
     summary = recorder.summary(period)
-    summary.update(model=args.model, dt=sim.dt, steps=sim.step_count, wall_s=sim.wall, ranks=comm.size,
-                   measured_wall_s=time.perf_counter() - wall0, period_s=period, t_end=sim.t,
-                   ms_per_step=sim.ms_per_step(), integrator=sim.integrator.name,
-                   stages=sim.integrator.stages or 1)
+    summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0), period_s=period, t_end=sim.t,
+                   ms_per_step=sim.ms_per_step(), stages=sim.integrator.stages or 1)
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
         f"speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
         f"mean |T| {summary['mean_abs_traction']:.4g} pN/µm "
-        f"({summary['mean_abs_traction_nondimensional']:.4g} ε L² ω); ms per step: "
-        + ", ".join(f"{k} {v:.3f}" for k, v in summary["ms_per_step"].items()))
+        f"({summary['mean_abs_traction_nondimensional']:.4g} ε L² ω); ms per step: {phases(sim)}")
     if comm.rank == 0:
         summary["traction_abs"] = np.abs(np.array(recorder.traction)).tolist()
         save_summary(args, out, f"crawl_{args.model}", summary)

@@ -3,20 +3,33 @@
 Exit status: 0 success, 2 bad input (:class:`ParameterError`, bad option), 3 a run that went
 unstable (:class:`InstabilityError`), 130 a run stopped by Ctrl-C after writing a checkpoint
 (:class:`Interrupted`).  Only rank 0 prints.
+
+The demos share the options and checks below (``add_*_argument``, :func:`final_time`,
+:func:`within`, :func:`time_step`, :func:`check_outputs`, :func:`save_summary`), so that each
+parses its command line in a few lines.  The package's heavy modules (dolfinx, gmsh, numba behind
+``stepping``, ``scene``, ``fluid``, ``meshes``) are imported inside the functions that use them, so
+that ``fem-poroib --help`` and the option parsing start without them.
 """
 
 import argparse
+import importlib.util
 import logging
+import math
 import os
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 from mpi4py import MPI
 
 from .errors import InstabilityError, Interrupted, ParameterError, check
+from .io.files import save_json_atomic
 
-__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer", "load_script"]
+__all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer", "load_script",
+           "final_time", "within", "parse_dt", "time_step", "add_output_arguments", "check_outputs", "save_summary",
+           "add_scene_arguments", "add_integrator_argument", "add_set_argument", "add_grid_argument",
+           "scene_changes", "scene_simulation", "run_record", "phases", "check_checkpoint"]
 
 
 def _say(message):
@@ -59,8 +72,6 @@ def quiet_logging():
 
 def load_script(path):
     """Import a demo script as a module (for its ``setup()``), by file path: demos are not a package."""
-    import importlib.util
-
     path = Path(path)
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
@@ -73,7 +84,6 @@ def check_writable(path, name, comm=None, folder=False):
 
     Creates the folder (and the file's parent folder) if needed; writes and removes a probe file.
     """
-    import tempfile
     comm = comm or MPI.COMM_WORLD
     error = None
     if comm.rank == 0:
@@ -121,6 +131,135 @@ def run_main(main, argv=None, prog=None):
     sys.exit(code or 0)
 
 
+# --- what the demos share -------------------------------------------------------------------
+def final_time(value, name="t-end"):
+    """A run's final time, refused unless finite and > 0; returned."""
+    check(math.isfinite(value) and value > 0, name, "final time must be finite and > 0", value)
+    return value
+
+
+def within(value, name, upper, upper_name):
+    """A step or an interval (``--dt``, ``--sample``), refused unless finite and in (0, upper]; returned."""
+    check(math.isfinite(value) and 0 < value <= upper, name, f"must be finite and in (0, {upper_name}]", value)
+    return value
+
+
+def parse_dt(text):
+    """``--dt`` as given: ``auto`` (None: a safety factor of the estimated explicit limit) or a number."""
+    if text is None or str(text).strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError("dt", "must be auto or a number", text) from None
+
+
+def time_step(text, upper, upper_name):
+    """``--dt`` parsed (:func:`parse_dt`) and, unless auto (None), checked to lie in (0, upper]."""
+    dt = parse_dt(text)
+    return dt if dt is None else within(dt, "dt", upper, upper_name)
+
+
+def add_output_arguments(parser, out, paraview):
+    """The demos' ``--out`` (figure and JSON summary), ``--json`` and ``--output`` (ParaView files)."""
+    parser.add_argument("--out", default=out, help="folder for the figure and the JSON summary")
+    parser.add_argument("--json", default=None, help="also write the summary to this JSON file")
+    parser.add_argument("--output", default=None, help=f"write ParaView files ({paraview}) to this folder")
+
+
+def check_outputs(args, comm):
+    """Refuse an unwritable ``--out``, ``--json`` or ``--output`` before the run starts (collective)."""
+    check_writable(args.out, "out", comm, folder=True)
+    if args.json:
+        check_writable(args.json, "json", comm)
+    if args.output:
+        check_writable(args.output, "output", comm, folder=True)
+    return Path(args.out)
+
+
+def save_summary(args, out, stem, summary):
+    """A demo's JSON summary: ``<out>/<stem>.json`` and, if asked, ``--json`` (rank 0 calls it)."""
+    save_json_atomic(Path(out) / f"{stem}.json", summary)
+    if args.json:
+        save_json_atomic(args.json, summary)
+
+
+def phases(sim):
+    """Milliseconds per step in each phase, as one line: ``force 0.050, spread 0.000, ...``."""
+    return ", ".join(f"{k} {v:.3f}" for k, v in sim.ms_per_step().items())
+
+
+def run_record(sim, measured_wall_s):
+    """What a demo's summary records of its run: Δt, steps, wall time (the stepping loop's and the
+    measured loop's), ranks and integrator."""
+    return {"dt": sim.dt, "steps": sim.step_count, "wall_s": sim.wall, "ranks": sim.system.comm.size,
+            "measured_wall_s": measured_wall_s, "integrator": sim.integrator.name}
+
+
+def add_integrator_argument(parser):
+    from .stepping import INTEGRATORS
+
+    parser.add_argument("--integrator", choices=list(INTEGRATORS), default=None,
+                        help="time integrator (default: the scene's time.integrator)")
+
+
+def add_set_argument(parser):
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                        help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
+
+
+def add_scene_arguments(parser, scenes, default):
+    """A scene demo's ``--model`` (one of ``scenes``), ``--integrator`` and ``--set``."""
+    parser.add_argument("--model", choices=sorted(scenes), default=default)
+    add_integrator_argument(parser)
+    add_set_argument(parser)
+
+
+def add_grid_argument(parser):
+    from .fluid import GRID_LAYOUTS
+
+    parser.add_argument("--grid", choices=("auto",) + GRID_LAYOUTS, default="auto",
+                        help="where the fluid grid lives under MPI: every rank holds all of it (replicated) or one "
+                             "x-slab (distributed: mpi4py-fft, for grids too large for one rank); auto (default): "
+                             "distributed for 3-D grids above 128^3 on several ranks, where it was measured faster")
+
+
+def scene_overrides(items):
+    """``--set KEY=VALUE`` arguments as (key, value) pairs for :func:`fem_poroib.scene.load_scene`."""
+    pairs = []
+    for item in items or ():
+        key, eq, value = item.partition("=")
+        check(eq == "=" and key.strip() and value.strip(), "set", "must be KEY=VALUE, e.g. links.0.k=1251.25", item)
+        pairs.append((key.strip(), value.strip()))
+    return pairs
+
+
+def scene_changes(sets, integrator=None):
+    """The scene overrides of ``--set KEY=VALUE`` items and of ``--integrator`` (if given)."""
+    changes = list(sets)
+    if integrator:
+        changes.append(f'time.integrator="{integrator}"')
+    return scene_overrides(changes)
+
+
+def scene_simulation(built, dt, **options):
+    """The :class:`~fem_poroib.stepping.Simulation` of a built scene: its system, with the scene's
+    ``[time]`` integrator, initial layer and adaptation, the step ``dt`` and the other ``options``."""
+    from .stepping import Simulation
+
+    return Simulation(built.system, dt=dt, **options, **built.scene.time.stepping())
+
+
+def check_checkpoint(path, comm=None):
+    """Refuse, before a run starts, a checkpoint name of neither layout or a place that cannot be written."""
+    from .io.checkpoint import per_rank
+
+    check(path.endswith((".npz", ".ckpt")), "checkpoint",
+          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", path)
+    check_writable(path, "checkpoint", comm, folder=per_rank(path))
+
+
+# --- the fem-poroib command ----------------------------------------------------------------
 def _info(args):
     import dolfinx
     import numba
@@ -176,90 +315,6 @@ def _mesh(args):
     return 0
 
 
-def add_output_arguments(parser, out, paraview):
-    """The demos' ``--out`` (figure and JSON summary), ``--json`` and ``--output`` (ParaView files)."""
-    parser.add_argument("--out", default=out, help="folder for the figure and the JSON summary")
-    parser.add_argument("--json", default=None, help="also write the summary to this JSON file")
-    parser.add_argument("--output", default=None, help=f"write ParaView files ({paraview}) to this folder")
-
-
-def save_summary(args, out, stem, summary):
-    """A demo's JSON summary: ``<out>/<stem>.json`` and, if asked, ``--json`` (rank 0 calls it)."""
-    from .io import save_json_atomic
-
-    save_json_atomic(Path(out) / f"{stem}.json", summary)
-    if args.json:
-        save_json_atomic(args.json, summary)
-
-
-def check_outputs(args, comm):
-    """Refuse an unwritable ``--out``, ``--json`` or ``--output`` before the run starts (collective)."""
-    check_writable(args.out, "out", comm, folder=True)
-    if args.json:
-        check_writable(args.json, "json", comm)
-    if args.output:
-        check_writable(args.output, "output", comm, folder=True)
-    return Path(args.out)
-
-
-def scene_overrides(items):
-    """``--set KEY=VALUE`` arguments as (key, value) pairs for :func:`fem_poroib.scene.load_scene`."""
-    pairs = []
-    for item in items or ():
-        key, eq, value = item.partition("=")
-        check(eq == "=" and key.strip() and value.strip(), "set", "must be KEY=VALUE, e.g. links.0.k=1251.25", item)
-        pairs.append((key.strip(), value.strip()))
-    return pairs
-
-
-def add_integrator_argument(parser):
-    from .stepping import INTEGRATORS
-
-    parser.add_argument("--integrator", choices=list(INTEGRATORS), default=None,
-                        help="time integrator (default: the scene's time.integrator)")
-
-
-def check_checkpoint(path, comm=None):
-    """Refuse, before a run starts, a checkpoint name of neither layout or a place that cannot be written."""
-    from .io.checkpoint import per_rank
-
-    check(path.endswith((".npz", ".ckpt")), "checkpoint",
-          "must end in .npz (one file, gathered on rank 0) or .ckpt (a folder, one file per rank)", path)
-    check_writable(path, "checkpoint", comm, folder=per_rank(path))
-
-
-def add_grid_argument(parser):
-    from .fluid import GRID_LAYOUTS
-
-    parser.add_argument("--grid", choices=("auto",) + GRID_LAYOUTS, default="auto",
-                        help="where the fluid grid lives under MPI: every rank holds all of it (replicated) or one "
-                             "x-slab (distributed: mpi4py-fft, for grids too large for one rank); auto (default): "
-                             "distributed for 3-D grids above 128^3 on several ranks, where it was measured faster")
-
-
-def scene_changes(args):
-    """The scene overrides of ``--set`` and of ``--integrator`` (if the parser has it and it was given)."""
-    changes = list(args.set)
-    if getattr(args, "integrator", None):
-        changes.append(f'time.integrator="{args.integrator}"')
-    return scene_overrides(changes)
-
-
-def parse_dt(text):
-    """``--dt`` as given: ``auto`` (None: a safety factor of the estimated explicit limit) or a number."""
-    if text is None or str(text).strip().lower() == "auto":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise ParameterError("dt", "must be auto or a number", text) from None
-
-
-def add_set_argument(parser):
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
-                        help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
-
-
 def _check(args):
     from .scene import build, describe, load_scene
 
@@ -275,15 +330,11 @@ def _check(args):
 
 
 def _run(args):
-    import math
-
-    from .stepping import Simulation
     from .scene import build, describe, load_scene
 
     comm = MPI.COMM_WORLD
     scene = load_scene(args.scene, scene_overrides(args.set))
-    t_end = scene.time.t_end if args.t_end is None else args.t_end
-    check(math.isfinite(t_end) and t_end > 0, "t-end", "final time must be finite and > 0", t_end)
+    t_end = final_time(scene.time.t_end if args.t_end is None else args.t_end)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     checkpoint = args.checkpoint or str(Path(args.scene).with_suffix(".checkpoint.npz"))
@@ -292,9 +343,9 @@ def _run(args):
     say = printer(comm)
     for line in describe(built):
         say(line)
-    sim = Simulation(built.system, dt=scene.time.dt, checkpoint_path=checkpoint,
-                     checkpoint_interval=args.checkpoint_every, progress_every=args.progress, t_end=t_end,
-                     failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz", **scene.time.stepping())
+    sim = scene_simulation(built, scene.time.dt, checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
+                           progress_every=args.progress, t_end=t_end,
+                           failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz")
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")
@@ -302,10 +353,9 @@ def _run(args):
     with sim.interruptible():
         sim.advance_to(t_end)
     sim.checkpoint(checkpoint)
-    per = sim.ms_per_step()
     say(f"done: t = {sim.t:.6g}, {sim.step_count} steps, {sim.wall:.2f} s in the stepping loop "
-        f"({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); ms per step: "
-        + ", ".join(f"{k} {v:.3f}" for k, v in per.items()) + f"; final state in {checkpoint}")
+        f"({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); ms per step: {phases(sim)}; "
+        f"final state in {checkpoint}")
     return 0
 
 
