@@ -32,6 +32,7 @@ share (its slab; the ghost planes are 3 of them).
 16³ strong study in a few seconds (the tests run it).
 """
 
+import argparse
 import json
 import os
 import resource
@@ -46,6 +47,17 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from mpi4py import MPI  # noqa: E402
+
+from fem_poroib import radial  # noqa: E402
+from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
+from fem_poroib.errors import check  # noqa: E402
+from fem_poroib.fluid import GRID_LAYOUTS, FluidCoupling  # noqa: E402
+from fem_poroib.forces import elastic_force  # noqa: E402
+from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
+from fem_poroib.reference import RadialProblem  # noqa: E402
+from fem_poroib.system import PoroelasticSystem  # noqa: E402
 
 PHASES = ("force", "spread", "stokes", "interpolate", "update", "exchange")
 
@@ -71,26 +83,18 @@ def reset_peak():
 
 def run_case(args):
     """One case, in this MPI job: the timings and memory of every rank, gathered on rank 0."""
-    from mpi4py import MPI
-
-    from fem_poroib import meshes
-    from fem_poroib.forces import elastic_force
-    from fem_poroib.structures import Network
-    from fem_poroib.fluid import FluidCoupling
-    from fem_poroib.system import PoroelasticSystem
-
     comm = MPI.COMM_WORLD
     N = args.N
-    net = Network(meshes.ball(comm, R=0.3, center=(0.5, 0.5, 0.5), h=args.mesh_h or 1.0 / N))
-    net.set_displacement(lambda s: 1e-4 * (s - 0.5))
-    force = elastic_force("neo-hookean", net, mu_E=0.05, lambda_E=0.05)
+    problem = RadialProblem(dim=3)  # the ball of fem_poroib.radial, its mesh edge --mesh-h (default 1/N)
+    net = radial.network(problem, args.mesh_h or 1.0 / N, comm)
+    force = elastic_force("neo-hookean", net, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
     comm.barrier()
     total_peak = peak_mb()  # the mesh's construction may have been the largest so far
     reset = reset_peak()    # so the grid's cost is measured from here, not hidden below that peak
     before_grid = peak_mb()
-    fluid = FluidCoupling.build(N, mu=1.0, dim=3, comm=comm, layout=args.grid)
-    system = PoroelasticSystem(net, [force], xi=1.0, fluid=fluid)
-    exchange = getattr(fluid.transfer, "timers", None)
+    fluid = FluidCoupling.build(N, mu=radial.MU_FLUID, dim=3, comm=comm, layout=args.grid)
+    system = PoroelasticSystem(net, [force], xi=problem.xi, fluid=fluid)
+    exchange = fluid.transfer.timers if fluid.layout == "distributed" else None  # the slab transfer's routing time
     per_step = {p: [] for p in PHASES + ("step",)}
     for i in range(args.warmup + args.steps):
         before = dict(system.timers, exchange=exchange["exchange"] if exchange else 0.0)
@@ -178,12 +182,10 @@ def table(rows, study):
 
 
 def plot(rows, path, study):
-    import matplotlib
+    import matplotlib  # only the driver draws
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from fem_poroib.io import save_figure_atomic
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     for g in sorted({r["grid"] for r in rows}):
@@ -199,11 +201,6 @@ def plot(rows, path, study):
 
 
 def main(argv=None):
-    from fem_poroib.cli import ArgumentParser
-    from fem_poroib.errors import check
-    from fem_poroib.io import save_json_atomic
-    from fem_poroib.fluid import GRID_LAYOUTS
-
     parser = ArgumentParser(prog="scaling.py", description=__doc__.splitlines()[0])
     parser.add_argument("--study", choices=("strong", "weak"), default="strong")
     parser.add_argument("--N", type=int, default=128, help="grid points per direction (weak: on the first rank count)")
@@ -211,14 +208,14 @@ def main(argv=None):
                         help="network edge length (default 1/N)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--grids", nargs="+", choices=GRID_LAYOUTS, default=list(GRID_LAYOUTS))
-    parser.add_argument("--grid", choices=GRID_LAYOUTS, default="distributed", help=argparse_hidden())
+    parser.add_argument("--grid", choices=GRID_LAYOUTS, default="distributed", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=10, help="timed steps per case")
     parser.add_argument("--warmup", type=int, default=2, help="untimed steps first (compilation, FFT plans)")
     parser.add_argument("--dt", type=float, default=None,
                         help="time step (default 2.5e-4 (16 h)², h the network's edge: a quarter of the explicit "
                              "limit, which falls as h²)")
     parser.add_argument("--mpirun", default="mpirun", help="the MPI launcher and its options")
-    parser.add_argument("--case", action="store_true", help=argparse_hidden())
+    parser.add_argument("--case", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--quick", action="store_true", help="a 16³ strong study (seconds)")
     parser.add_argument("--out", default="out/scaling", help="folder for the table, JSON and PNG")
     args = parser.parse_args(argv)
@@ -255,13 +252,5 @@ def main(argv=None):
     return 0
 
 
-def argparse_hidden():
-    import argparse
-
-    return argparse.SUPPRESS
-
-
 if __name__ == "__main__":
-    from fem_poroib.cli import run_main
-
     run_main(main)

@@ -29,38 +29,34 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
-
-def load_demo():
-    from fem_poroib.cli import load_script
-
-    return load_script(ROOT / "demos" / "radial_relaxation.py")
+from fem_poroib import radial  # noqa: E402
+from fem_poroib.cli import ArgumentParser, quiet_logging, run_main  # noqa: E402
+from fem_poroib.io import save_json_atomic  # noqa: E402
+from transfer_stokes_cost import fft_pair  # noqa: E402  (benchmarks/, this script's folder)
 
 
 def measure(N, steps, repeats, fft):
     """One grid size, in this process."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    demo = load_demo()
-    demo.quiet_logging()
-    sim, _ = demo.setup(N=N, dt=1e-6, fft=fft)  # a small fixed dt: the state barely moves while we time
+    quiet_logging()
+    sim, _ = radial.setup(N=N, dt=1e-6, fft=fft)  # a small fixed dt: the state barely moves while we time
     system = sim.system
     n_points = system.network.n_global
     sim.advance(20)  # warm-up: JIT, FFT plans, caches
     blocks = []
     for _ in range(repeats):
         system.reset_timers()
-        sim.wall = 0.0
+        wall = sim.wall
         sim.advance(steps)
         row = {k: v / steps * 1e3 for k, v in system.timers.items()}
-        row["step"] = sim.wall / steps * 1e3
+        row["step"] = (sim.wall - wall) / steps * 1e3
         # the stability check and bookkeeping are part of the step, counted with the update
         row["update"] += row["step"] - sum(system.timers[k] for k in system.timers) / steps * 1e3
         blocks.append(row)
     med = {k: float(np.median([b[k] for b in blocks])) for k in blocks[0]}
 
     # The bare FFT pair of the same backend on the same grid, interleaved with Stokes solves.
-    from transfer_stokes_cost import fft_pair
-
     fluid = system.fluid
     f = fluid.transfer.spread(system.nodal_forces())
     pair = fft_pair(fluid.stokes, f, None)
@@ -103,9 +99,6 @@ def positive_int(text):
 
 
 def main(argv=None):
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import ArgumentParser
-
     parser = ArgumentParser(prog="step_cost.py", description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=positive_int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--steps", type=positive_int, default=200, help="steps per timed block")
@@ -141,14 +134,9 @@ def main(argv=None):
               f"{r['interpolate_ns_per_point']:9.1f} {r['stokes_over_fft']:10.2f} {r['peak_rss_mb']:8.0f}")
     print(f"FFT backend: {', '.join(backends)}; ms are medians of {args.repeats} blocks of {args.steps} steps")
     if args.json:
-        from fem_poroib.io import save_json_atomic
-
         save_json_atomic(args.json, {"benchmark": "step_cost", "results": results})
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

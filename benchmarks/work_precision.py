@@ -1,14 +1,14 @@
 """Work against precision for the relaxing disk at t = 0.1: every integrator over (N, Δt).
 
-Problem: `demos/radial_relaxation.py` (paper Sec. 3: R = 0.3, neo-Hookean μ_E = λ_E = 0.05, ξ = 1,
-fluid μ = 1, 4-point kernel, mesh edge 1/N), error = normalised L2 displacement error at t = 0.1
-against the exact Bessel series.  Wall time = the stepping loop alone (mesh, JIT compilation and
-the first evaluation are outside it; a Newton factorisation is inside), the median of
-``--repeats`` runs (one run at N = 256).  Δt: for the explicit schemes the default step (the
-largest round value below half the estimated limit, ``auto``) and fractions of it; for the
-implicit ones and rkc2 fixed steps from 0.02 down; ``rkc2-layer`` is rkc2 with the first 0.01
-in forward-Euler substeps (the initial data's boundary layer excites the stiff modes, which rkc2
-damps only weakly).  The delta kernels are compared at N = 64.
+Problem: `fem_poroib.radial`, the run of `demos/radial_relaxation.py` (paper Sec. 3: R = 0.3,
+neo-Hookean μ_E = λ_E = 0.05, ξ = 1, fluid μ = 1, 4-point kernel, mesh edge 1/N), error =
+normalised L2 displacement error at t = 0.1 against the exact Bessel series.  Wall time = the
+stepping loop alone (mesh, JIT compilation and the first evaluation are outside it; a Newton
+factorisation is inside), the median of ``--repeats`` runs (one run at N = 256).  Δt: for the
+explicit schemes the default step (the largest round value below half the estimated limit,
+``auto``) and fractions of it; for the implicit ones and rkc2 fixed steps from 0.02 down;
+``rkc2-layer`` is rkc2 with the first 0.01 in forward-Euler substeps (the initial data's boundary
+layer excites the stiff modes, which rkc2 damps only weakly).  The delta kernels are compared at N = 64.
 
 Headlines: (a) per integrator the least wall time over its (N, Δt) to reach L2 ≤ 1e-4, (b) at
 N = 256, the least wall time to reach the explicit scheme's error there (within 10%).
@@ -18,6 +18,8 @@ N = 256, the least wall time to reach the explicit scheme's error there (within 
     python3 benchmarks/work_precision.py --quick --json out/wp_quick.json
 """
 
+import csv
+import io
 import math
 import statistics
 import sys
@@ -30,6 +32,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from mpi4py import MPI  # noqa: E402
+
+from fem_poroib import radial  # noqa: E402
+from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main  # noqa: E402
+from fem_poroib.fluid.kernels import KERNELS  # noqa: E402
+from fem_poroib.io import save_bytes_atomic, save_figure_atomic, save_json_atomic  # noqa: E402
+from fem_poroib.reference import RadialExact  # noqa: E402
 
 T_END = 0.1
 TARGET = 1e-4
@@ -45,27 +53,19 @@ QUICK = {name: ((32,), steps[:2]) for name, (_, steps) in FULL.items()}
 BIG = 256  # one run per point here (a run takes up to a minute)
 
 
-def load_demo():
-    from fem_poroib.cli import load_script
-
-    return load_script(ROOT / "demos" / "radial_relaxation.py")
-
-
 LAYER = 0.01  # "rkc2-layer": the initial layer in forward-Euler substeps (the disk's boundary layer)
 
 
-def one(demo, N, integrator, dt, kernel, repeats):
+def one(N, integrator, dt, kernel, repeats):
     """(rows of repeated runs) for one point: L2 at T_END, wall seconds, steps, dt used."""
-    from fem_poroib.reference import RadialExact
-
     walls = []
     layer = LAYER if integrator == "rkc2-layer" else 0.0
     for _ in range(repeats):
-        sim, problem = demo.setup(N=N, kernel=kernel, dt=dt, integrator=integrator.replace("-layer", ""),
+        sim, problem = radial.setup(N=N, kernel=kernel, dt=dt, integrator=integrator.replace("-layer", ""),
                                   initial_layer=layer)
         sim.advance_to(T_END)
         walls.append(sim.wall)
-    l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)
+    l2, linf = radial.errors(sim, problem, RadialExact(problem), sim.t)
     row = {"N": N, "dt": sim.dt, "L2": l2, "Linf": linf, "wall_s": statistics.median(walls), "steps": sim.step_count,
            "runs": repeats, "kernel": kernel}
     if sim.integrator.implicit:
@@ -94,8 +94,8 @@ def _valid_spec(spec):
         return False
 
 
-def explicit_default_dt(demo, N):
-    sim, _ = demo.setup(N=N)
+def explicit_default_dt(N):
+    sim, _ = radial.setup(N=N)
     return sim.dt
 
 
@@ -105,12 +105,10 @@ def headline(rows, limit):
 
 
 def plot(report, path):
-    import matplotlib
+    import matplotlib  # only where a figure is asked for
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from fem_poroib.io import save_figure_atomic
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     markers = dict(zip(report["rows"], "osD^v<>"))
@@ -136,11 +134,6 @@ def plot(report, path):
 
 
 def write_csv(report, path):
-    import csv
-    import io
-
-    from fem_poroib.io import save_bytes_atomic
-
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["integrator", "N", "dt", "L2", "Linf", "wall_s", "steps", "kernel"])
@@ -153,10 +146,6 @@ def write_csv(report, path):
 
 
 def main(argv=None):
-    from fem_poroib.cli import ArgumentParser, printer, quiet_logging
-    from fem_poroib.io import save_json_atomic
-    from fem_poroib.fluid.kernels import KERNELS
-
     quiet_logging()
     parser = ArgumentParser(prog="work_precision.py", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N = 32 and two steps per integrator (what tests run)")
@@ -187,9 +176,8 @@ def main(argv=None):
         plan = {n: plan[n] for n in args.only}
     comm = MPI.COMM_WORLD
     say = printer(comm)
-    demo = load_demo()
     t0 = time.perf_counter()
-    auto = {N: explicit_default_dt(demo, N) for N in sorted({N for grids, _ in plan.values() for N in grids})}
+    auto = {N: explicit_default_dt(N) for N in sorted({N for grids, _ in plan.values() for N in grids})}
     report = {"t_end": T_END, "target_L2": TARGET, "rows": {}, "ranks": comm.size}
     say(f"{'integrator':16s} {'N':>4s} {'dt':>10s} {'L2':>10s} {'wall s':>8s} {'steps':>6s}")
     for name, (grids, steps) in plan.items():
@@ -197,7 +185,7 @@ def main(argv=None):
         for N in grids:
             for spec in steps:
                 dt = _step(spec, auto[N])
-                row = one(demo, N, name, dt, "peskin4", 1 if N >= BIG else args.repeats)
+                row = one(N, name, dt, "peskin4", 1 if N >= BIG else args.repeats)
                 rows.append(row)
                 say(f"{name:16s} {N:4d} {row['dt']:10.3g} {row['L2']:10.3e} {row['wall_s']:8.3f} {row['steps']:6d}")
         report["rows"][name] = rows
@@ -206,7 +194,7 @@ def main(argv=None):
     for kernel in sorted(KERNELS) if not (args.grids or args.dts) else ():  # targeted runs skip the kernels
         for name, dt in (("explicit-euler", auto[kernel_N]), ("sdirk2", 0.005)):
             if name in plan:
-                row = one(demo, kernel_N, name, dt, kernel, args.repeats)
+                row = one(kernel_N, name, dt, kernel, args.repeats)
                 row["integrator"] = name
                 report["kernels"].append(row)
                 say(f"kernel {kernel:10s} {name:14s} N = {kernel_N}: L2 {row['L2']:.3e}, {row['wall_s']:.3f} s")
@@ -241,6 +229,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from fem_poroib.cli import run_main
-
     run_main(main)

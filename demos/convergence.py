@@ -33,36 +33,36 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
+from fem_poroib import radial
+from fem_poroib.cli import ArgumentParser, final_time, printer, quiet_logging, run_main, save_summary, within
 from fem_poroib.errors import check
 from fem_poroib.forces import ELASTICITY_MODELS
-from fem_poroib.io import save_bytes_atomic, save_figure_atomic, save_json_atomic
+from fem_poroib.io import save_bytes_atomic, save_figure_atomic
 from fem_poroib.reference import RadialExact, RadialProblem
 
-HERE = Path(__file__).resolve().parent
 DT_32 = 5e-4
 DT_16_3D = 1e-3  # 3-D: about a third of the stable explicit step at N = 16, refined as h² too
 PAPER = {"neo-hookean": "rate slightly above 1", "spring": "rate slightly below 1, errors ~10x the energy model's"}
-
-
-def load_radial():
-    return load_script(HERE / "radial_relaxation.py")
-
-
 # -
 
 # ## One run
 #
-# A run records the errors every `sample` time units (the curves of Fig. 4) and the wall
-# time of its stepping loop alone (mesh generation and compilation excluded).
+# The radial problem of `fem_poroib.radial` (the scene of `radial_relaxation.py`) with the
+# study's time step.  A run records the errors every `sample` time units (the curves of Fig. 4)
+# and the wall time of its stepping loop alone (mesh generation and compilation excluded).
 
 
 # +
-def run_one(radial, model, N, t_end, sample, comm, dim=2):
+def setup(model="neo-hookean", N=32, dim=2, comm=MPI.COMM_WORLD):
+    """One run of the study: (Simulation, problem, exact reference) with Δt refined as h²."""
     problem = RadialProblem(dim=dim)
     dt = DT_32 * (32 / N) ** 2 if dim == 2 else DT_16_3D * (16 / N) ** 2
     sim, _ = radial.setup(N=N, model=model, dt=dt, problem=problem, comm=comm)
-    reference = RadialExact(problem)
+    return sim, problem, RadialExact(problem)
+
+
+def run_one(model, N, t_end, sample, comm, dim=2):
+    sim, problem, reference = setup(model, N, dim, comm)
     times = np.round(np.arange(sample, t_end + 1e-12, sample), 12)
     history = []
     for t in times:
@@ -93,7 +93,6 @@ def fit_order(h, err):
 # +
 def write_outputs(results, out, t_end):
     out.mkdir(parents=True, exist_ok=True)
-    save_json_atomic(out / "convergence.json", results)
     table = io.StringIO()
     w = csv.writer(table)
     w.writerow(["model", "N", "h", "points", "dt", "steps", "L2", "Linf", "wall_s", "ranks"])
@@ -118,7 +117,7 @@ def write_outputs(results, out, t_end):
 
 
 def plot(results, out):
-    import matplotlib
+    import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -166,8 +165,7 @@ def plot(results, out):
 
 
 # +
-def main(argv=None):
-    quiet_logging()
+def parse(argv):
     parser = ArgumentParser(prog="convergence.py", description="convergence study of the radial relaxation problem")
     parser.add_argument("--models", nargs="+", choices=ELASTICITY_MODELS, default=["neo-hookean", "spring"])
     parser.add_argument("--N", type=int, nargs="+", default=[32, 64, 128, 256])
@@ -180,22 +178,25 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.N = [32, 64] if args.dim == 2 else [16, 24]
-    if args.dim == 3 and "spring" in args.models:
-        check(False, "models", "the spring model is 2-D only; use --models neo-hookean (or linear) in 3-D",
-              " ".join(args.models))
+    check(args.dim == 2 or "spring" not in args.models, "models",
+          "the spring model is 2-D only; use --models neo-hookean (or linear) in 3-D", " ".join(args.models))
     for N in args.N:
         check(N >= 16 and N % 2 == 0, "N", "grid sizes must be even integers >= 16", N)
     check(len(set(args.N)) >= 2, "N", "a convergence study needs at least two distinct grid sizes", args.N)
-    check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
-    check(0 < args.sample <= args.t_end, "sample", "must be in (0, t-end]", args.sample)
+    within(args.sample, "sample", final_time(args.t_end), "t-end")
+    return args
+
+
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
     comm = MPI.COMM_WORLD
     say = printer(comm)
-    radial = load_radial()
     results = {}
     for model in args.models:
         rows = []
         for N in sorted(args.N):
-            row = run_one(radial, model, N, args.t_end, args.sample, comm, dim=args.dim)
+            row = run_one(model, N, args.t_end, args.sample, comm, dim=args.dim)
             rows.append(row)
             say(f"{model:12s} N = {N:4d}: {row['points']:6d} nodes, dt = {row['dt']:.3g}, L2 = {row['L2']:.3e}, "
                 f"Linf = {row['Linf']:.3e}, {row['wall_s']:.2f} s")
@@ -205,9 +206,8 @@ def main(argv=None):
         results[model] = {"rows": rows, "order": p2, "constant": c2, "order_Linf": pinf, "constant_Linf": cinf,
                           "t_end": args.t_end, "dim": args.dim, "paper": PAPER.get(model, "") if args.dim == 2 else ""}
     if comm.rank == 0:
+        save_summary(args, args.out, "convergence", results)
         table = write_outputs(results, Path(args.out), args.t_end)
-        if args.json:
-            save_json_atomic(args.json, results)
         print(table)
         if "neo-hookean" in results and "spring" in results:
             ratio = [s["L2"] / e["L2"] for e, s in zip(results["neo-hookean"]["rows"], results["spring"]["rows"])]

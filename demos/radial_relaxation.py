@@ -30,124 +30,36 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib import meshes
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable,
-                            parse_dt, printer, quiet_logging, run_main)
+from fem_poroib import radial
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable, final_time,
+                            printer, quiet_logging, run_main, time_step)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
-from fem_poroib.forces import ELASTICITY_MODELS, elastic_force
-from fem_poroib.stepping import COUPLINGS
-from fem_poroib.stepping import INTEGRATORS, Simulation, get_integrator
-from fem_poroib.io import network_state, save_npz_atomic
-from fem_poroib.io.paraview import GridVTK, NetworkXDMF
 from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS
-from fem_poroib.reference import (RadialExact, RadialFD, RadialProblem, normalized_errors,
-                                  radial_displacement_field)
-from fem_poroib.structures import Network
-from fem_poroib.fluid import FluidCoupling
-from fem_poroib.system import PoroelasticSystem
+from fem_poroib.forces import ELASTICITY_MODELS
+from fem_poroib.io import network_state, save_npz_atomic
+from fem_poroib.io.paraview import ParaViewOutput
+from fem_poroib.radial import errors, setup  # setup(**options): what a test or a notebook calls
+from fem_poroib.reference import RadialExact, RadialFD, RadialProblem
+from fem_poroib.stepping import COUPLINGS, INTEGRATORS
 
-CENTER = (0.5, 0.5)
-CENTER_3D = (0.5, 0.5, 0.5)
-MAX_N_3D = 128  # a 128³ grid and its ball of ~1.4·10⁶ tetrahedra: what one process holds
-MU_FLUID = 1.0
-MAX_N = 2048
 MAX_STEPS = 10**8
 REPORT_TIMES = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
 # -
 
 # ## The scene
 #
-# Everything the run contains is built here: the network mesh and its displacement, the
-# material, the fluid grid and kernel, and the integrator.  `setup` is what the tests and
-# the convergence study call.
-
-
-# +
-def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
-          comm=MPI.COMM_WORLD, failure_path=None, fft="auto", checkpoint_path=None, checkpoint_every=0,
-          checkpoint_interval=0.0, progress_every=0.0, t_end=None, integrator="explicit-euler", coupling="lagged", adapt_every=0.0, initial_layer=0.0,
-          grid="auto"):
-    problem = problem or RadialProblem()
-    dim = problem.dim
-    top = MAX_N if dim == 2 else MAX_N_3D
-    check(isinstance(N, int) and 16 <= N <= top and N % 2 == 0, "N",
-          f"grid size must be an even integer in [16, {top}] in {dim}-D", N)
-    center = np.asarray(CENTER if dim == 2 else CENTER_3D)
-    if mesh is None and dim == 2:
-        msh = meshes.disk(comm, R=problem.R, center=CENTER, h=1.0 / N)
-    elif mesh is None:
-        msh = meshes.ball(comm, R=problem.R, center=CENTER_3D, h=1.0 / N)
-    else:  # a mesh of the same disk or ball from elsewhere (any file meshio reads, or a .geo)
-        msh = meshes.load(comm, mesh, gdim=dim)
-    network = Network(msh)
-    network.set_displacement(lambda s: problem.a * (s - center))  # q(r, 0) = a r, radially
-    force = elastic_force(model, network, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft, layout=grid)
-    system = PoroelasticSystem(network, [force], xi=problem.xi, fluid=fluid)
-    meta = {"center": center, "N": N, "model": model, "kernel": kernel}
-    stepper = get_integrator(integrator)
-    if stepper.implicit:  # how the implicit ones treat the fluid
-        stepper = stepper(system, coupling=coupling)
-    sim = Simulation(system, integrator=stepper, dt=dt, failure_path=failure_path, metadata=meta,
-                     checkpoint_path=checkpoint_path, checkpoint_every=checkpoint_every,
-                     checkpoint_interval=checkpoint_interval, progress_every=progress_every, t_end=t_end,
-                     adapt_every=adapt_every, initial_layer=initial_layer)
-    return sim, problem
-
-
-# -
-
-# ## Errors against the reference
+# Everything the run contains is built by `fem_poroib.radial.setup` (imported here as `setup`):
+# the network mesh and its displacement, the material, the fluid grid and kernel, and the
+# integrator.  The errors against the reference (`errors`) are the vector difference at each
+# node, L∞ its largest length and L2 its area-weighted RMS, both divided by the largest initial
+# displacement a·R = 3·10⁻⁵.
 #
-# At each node the reference displacement is q(|s − c|, t) in the radial direction.  The
-# error is the vector difference; L∞ is its largest length and L2 its area-weighted RMS
-# (weights dA_k), both divided by the largest initial displacement a·R = 3·10⁻⁵.
+# ## Options
 
 
 # +
-def errors(sim, problem, reference, t):
-    net = sim.system.network
-    q_ref = radial_displacement_field(reference, net.s, CENTER if net.dim == 2 else CENTER_3D, t)
-    e = normalized_errors(net.q_owned, q_ref, net.dA, problem.q_max, comm=net.comm)
-    return e["L2"], e["Linf"]
-
-
-# -
-
-# ## ParaView output
-#
-# The network (displacement and force density, XDMF) and the Eulerian velocity and
-# pressure (VTK ImageData) at each report time; the pressure costs one more Stokes solve,
-# made only here.
-
-
-# +
-def open_outputs(sim, folder):
-    system = sim.system
-    net = system.network
-    writers = (NetworkXDMF(net, folder, "network", system=system), GridVTK(system.fluid.grid, folder, "fluid", net.comm,
-                                                                              system.fluid.local_slice))
-    write_outputs(sim, writers)
-    return writers
-
-
-def write_outputs(sim, writers):
-    if writers:
-        network_writer, grid_writer = writers
-        network_writer.write(sim.t)
-        u, p = sim.system.pressure()
-        grid_writer.write(sim.t, u, p)
-
-
-# -
-
-# ## Running it
-
-
-# +
-def main(argv=None):
-    quiet_logging()
+def parse(argv):
     parser = ArgumentParser(prog="radial_relaxation.py", description=__doc__)
     parser.add_argument("--N", type=int, default=None,
                         help="grid points per direction (even, >= 16; default 64 in 2-D, 16 in 3-D)")
@@ -168,7 +80,7 @@ def main(argv=None):
                         help="implicit integrators: fluid velocity lagged (IMEX) or iterated to convergence")
     parser.add_argument("--reference", choices=("exact", "fd"), default="exact",
                         help="Bessel series (default) or the paper's refined 1-D finite differences")
-    parser.add_argument("--mu", type=float, default=MU_FLUID, help="fluid viscosity (> 0)")
+    parser.add_argument("--mu", type=float, default=radial.MU_FLUID, help="fluid viscosity (> 0)")
     parser.add_argument("--xi", type=float, default=1.0, help="network drag coefficient (> 0)")
     parser.add_argument("--mu-E", dest="mu_E", type=float, default=0.05, help="elastic shear modulus (> 0)")
     parser.add_argument("--lambda-E", dest="lambda_E", type=float, default=0.05, help="second Lame constant (>= 0)")
@@ -190,51 +102,62 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.N is None:
         args.N = 64 if args.dim == 2 else 16
-    check(math.isfinite(args.t_end) and args.t_end > 0, "t-end", "final time must be finite and > 0", args.t_end)
+    final_time(args.t_end)
     check(math.isfinite(args.adapt_every) and args.adapt_every >= 0, "adapt-every", "must be a simulated time >= 0",
           args.adapt_every)
-    args.dt = parse_dt(args.dt)
-    check(args.dt is None or (math.isfinite(args.dt) and 0 < args.dt <= args.t_end), "dt",
-          "time step must be finite, > 0 and <= t-end", args.dt)
+    args.dt = time_step(args.dt, args.t_end, "t-end")
     check(args.dt is None or args.t_end / args.dt <= MAX_STEPS, "dt",
           f"time step too small: more than {MAX_STEPS:.0e} steps to t-end", args.dt)
     check(args.save is None or args.save.endswith(".npz"), "save", "output file name must end in .npz", args.save)
+    return args
+
+
+# -
+
+# ## Running it
+#
+# The run stops at the report times to measure its errors (and, with `--output`, to write the
+# network's displacement and force density and the fluid's velocity and pressure: the pressure
+# costs one more Stokes solve, made only here).
+
+
+# +
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
     comm = MPI.COMM_WORLD
+    say = printer(comm)
     if args.save:
         check_writable(args.save, "save", comm)
     if args.output:
         check_writable(args.output, "output", comm, folder=True)
-    say = printer(comm)
-
     stem = args.save[:-4] if args.save else "radial_relaxation"
-    failure_path = stem + ".last_good.npz"
     checkpoint = args.checkpoint or stem + ".checkpoint.npz"
     check_checkpoint(checkpoint, comm)
-    check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
-          "must be a finite simulated time >= 0", args.checkpoint_every)
-    check(math.isfinite(args.progress) and args.progress >= 0, "progress", "must be a finite number of seconds >= 0",
-          args.progress)
+
     t_setup = time.perf_counter()
     problem = RadialProblem(mu_E=args.mu_E, lambda_E=args.lambda_E, xi=args.xi, dim=args.dim)
     sim, problem = setup(N=args.N, model=args.model, kernel=args.kernel, dt=args.dt, problem=problem, mu=args.mu,
-                         mesh=args.mesh, comm=comm, failure_path=failure_path, fft=args.fft,
-                         checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
-                         progress_every=args.progress, t_end=args.t_end, integrator=args.integrator,
-                         coupling=args.coupling, adapt_every=args.adapt_every, grid=args.grid)
+                         mesh=args.mesh, comm=comm, fft=args.fft, grid=args.grid, integrator=args.integrator,
+                         coupling=args.coupling, failure_path=stem + ".last_good.npz", checkpoint_path=checkpoint,
+                         checkpoint_interval=args.checkpoint_every, progress_every=args.progress, t_end=args.t_end,
+                         adapt_every=args.adapt_every)
     if args.restart:
         sim.restore(args.restart)
         say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network
-    times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
-    steps_needed = round(args.t_end / sim.dt)
     say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {sim.system.fluid.layout} grid, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
-    say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {steps_needed} steps")
+    say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {round(args.t_end / sim.dt)} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
-    writers = open_outputs(sim, args.output) if args.output else ()
+
+    output = ParaViewOutput(sim.system, {"network": net}, args.output, force_density=True) if args.output else None
+    if output:
+        output.write(sim.t)
+    times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
     history = []
     with sim.interruptible():
         for t in times:
@@ -242,9 +165,11 @@ def main(argv=None):
             l2, linf = errors(sim, problem, reference, sim.t)
             history.append((sim.t, l2, linf))
             say(f"{sim.t:8.4f} {l2:11.3e} {linf:11.3e}")
-            write_outputs(sim, writers)
-    for w in writers[:1]:
-        say(f"wrote {w.close()} and {args.output}/fluid.pvd")
+            if output:
+                output.write(sim.t)
+    if output:
+        say(f"wrote {output.close()[0]} and {args.output}/fluid.pvd")
+
     if sim.dt_changes:
         say("dt re-chosen as the state changed: " + ", ".join(f"t = {t:.4g}: {a:.3g} -> {b:.3g}"
                                                               for t, a, b in sim.dt_changes))
@@ -253,8 +178,7 @@ def main(argv=None):
         f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
     if args.save:
         hist = np.asarray(history)
-        state = network_state(net, t=sim.t, center=np.asarray(CENTER if args.dim == 2 else CENTER_3D),
-                              steps=sim.step_count, wall_s=sim.wall,
+        state = network_state(net, t=sim.t, center=radial.center(args.dim), steps=sim.step_count, wall_s=sim.wall,
                               dt=sim.dt, N=args.N, model=args.model, kernel=args.kernel, ranks=comm.size,
                               times=hist[:, 0], L2=hist[:, 1], Linf=hist[:, 2], reference=args.reference)
         if state is not None:

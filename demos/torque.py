@@ -25,36 +25,34 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from fem_poroib.cli import ArgumentParser, load_script, printer, quiet_logging, run_main
+from fem_poroib import radial
+from fem_poroib.cli import ArgumentParser, final_time, printer, quiet_logging, run_main, save_summary
 from fem_poroib.errors import check
-from fem_poroib.io import save_figure_atomic, save_json_atomic
+from fem_poroib.io import save_figure_atomic
 from fem_poroib.reference import RadialProblem
 
-HERE = Path(__file__).resolve().parent
 EXPANSION = 0.25
 MODELS = ("linear", "neo-hookean")
-
-
-def load_radial():
-    return load_script(HERE / "radial_relaxation.py")
-
-
 # -
 
 # ## One run
 #
-# The torque is sampled every `every` steps from the forces at the current configuration,
+# The disk of `fem_poroib.radial` (the scene of `radial_relaxation.py`) expanded by 25%, with
+# the automatic time step.  The torque is sampled every `every` steps from the forces at the current configuration,
 # q_θ from the displacement of every node along the angular direction of its reference
 # position.  The force scale |F̃|·R is recorded with τ so that "rounding level" can be judged.
 
 
 # +
-def run_one(radial, model, N, t_end, every, comm, snapshot_time=None):
-    problem = RadialProblem(a=EXPANSION)
-    sim, _ = radial.setup(N=N, model=model, problem=problem, comm=comm)
+def setup(model="linear", N=32, comm=MPI.COMM_WORLD):
+    """One run: (Simulation, problem) for the disk expanded by 25%."""
+    return radial.setup(N=N, model=model, problem=RadialProblem(a=EXPANSION), comm=comm)
+
+
+def run_one(model, N, t_end, every, comm, snapshot_time=None):
+    sim, problem = setup(model, N, comm)
     system, net = sim.system, sim.system.network
-    center = np.asarray(radial.CENTER)
-    rel = net.s - center
+    rel = net.s - radial.center(2)
     r = np.linalg.norm(rel, axis=1)
     theta_hat = np.stack([-rel[:, 1], rel[:, 0]], axis=1) / np.where(r > 0, r, 1.0)[:, None]
     r_hat = rel / np.where(r > 0, r, 1.0)[:, None]
@@ -91,7 +89,7 @@ def run_one(radial, model, N, t_end, every, comm, snapshot_time=None):
 
 # +
 def plot(results, snapshot, out):
-    import matplotlib
+    import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -134,8 +132,7 @@ def plot(results, snapshot, out):
 
 
 # +
-def main(argv=None):
-    quiet_logging()
+def parse(argv):
     parser = ArgumentParser(prog="torque.py", description="linear vs neo-Hookean torque test (App. B)")
     parser.add_argument("--N", type=int, nargs="+", default=[32, 64, 128])
     parser.add_argument("--t-end", dest="t_end", type=float, default=0.5)
@@ -147,18 +144,23 @@ def main(argv=None):
     args = parser.parse_args(argv)
     for N in args.N:
         check(N >= 16 and N % 2 == 0, "N", "grid sizes must be even integers >= 16", N)
-    check(args.t_end > 0, "t-end", "final time must be > 0", args.t_end)
+    final_time(args.t_end)
     check(args.every >= 1, "every", "must be >= 1", args.every)
+    return args
+
+
+def main(argv=None):
+    quiet_logging()
+    args = parse(argv)
     comm = MPI.COMM_WORLD
     say = printer(comm)
-    radial = load_radial()
     results, snapshot = {}, None
     finest = max(args.N)
     for model in MODELS:
         runs = []
         for N in sorted(args.N):
             want = min(args.snapshot_time, args.t_end) if (model == "linear" and N == finest) else None
-            run, snap = run_one(radial, model, N, args.t_end, args.every, comm, want)
+            run, snap = run_one(model, N, args.t_end, args.every, comm, want)
             snapshot = snap or snapshot
             runs.append(run)
             say(f"{model:12s} N = {N:4d}: max |torque| = {run['max_torque']:.3e} "
@@ -170,9 +172,7 @@ def main(argv=None):
     if comm.rank == 0:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        save_json_atomic(out / "torque.json", results)
-        if args.json:
-            save_json_atomic(args.json, results)
+        save_summary(args, out, "torque", results)
         plot(results, snapshot, out)
         print(f"wrote {out}/torque.json, torque.png" + (", rotational_flow.png" if snapshot else ""))
     return 0

@@ -1,23 +1,23 @@
 """The radial relaxation demo (paper Sec. 3): accuracy, MPI parity, command-line behaviour."""
 
 import os
+import selectors
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from helpers import launch
 
-from fem_poroib.cli import load_script
+from fem_poroib import radial
+from fem_poroib.reference import RadialExact
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "demos" / "radial_relaxation.py"
-
-
-def load_demo():
-    return load_script(DEMO)
 
 
 def run(args, nproc=1, timeout=600):
@@ -26,12 +26,9 @@ def run(args, nproc=1, timeout=600):
 
 def test_coarse_run_meets_error_bound():
     """N = 32 to t = 0.1 against the exact series: errors measured 4.3e-4 (L2), 1.1e-3 (L∞)."""
-    demo = load_demo()
-    from fem_poroib.reference import RadialExact
-
-    sim, problem = demo.setup(N=32)
+    sim, problem = radial.setup(N=32)
     sim.advance_to(0.1)
-    l2, linf = demo.errors(sim, problem, RadialExact(problem), sim.t)
+    l2, linf = radial.errors(sim, problem, RadialExact(problem), sim.t)
     assert l2 < 6e-4 and linf < 1.5e-3
 
 
@@ -138,10 +135,6 @@ def test_restart_continues_identically(tmp_path, nproc):
 
 
 def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
-    import selectors
-    import signal
-    import time
-
     ck = tmp_path / "ck.npz"
     cmd = [sys.executable, str(DEMO), "--N", "64", "--dt", "1e-5", "--t-end", "10", "--checkpoint", str(ck)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
@@ -169,9 +162,6 @@ def test_sigint_writes_checkpoint_and_exits_cleanly(tmp_path):
 
 def test_sigkill_leaves_the_last_checkpoint_readable(tmp_path):
     """Killed with SIGKILL while checkpointing often: the checkpoint file is whole, no temporary is left as it."""
-    import signal
-    import time
-
     ck = tmp_path / "ck.npz"
     cmd = [sys.executable, str(DEMO), "--N", "32", "--dt", "1e-5", "--t-end", "100", "--checkpoint", str(ck),
            "--checkpoint-every", "1e-4"]  # a checkpoint every 10 steps
