@@ -10,16 +10,15 @@ and Δt/2 runs go side by side with ``--jobs 2``.
     python3 benchmarks/bleb_dt.py --model poroelastic --dt 5e-5 --t-end 20 --jobs 2
 """
 
-import json
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_runs import ROOT, run_demo  # noqa: E402
+from demo_runs import halving, run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
+from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 
 
 def run(model, dt, t_end, sample, folder, sets=()):
@@ -28,10 +27,15 @@ def run(model, dt, t_end, sample, folder, sets=()):
                     Path(folder) / f"{model}_{dt:g}.json")
 
 
-def main(argv=None):
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import ArgumentParser
+def compare(a, b):
+    """The largest difference of the two pressure-drop curves, as a fraction of the finer one's maximum."""
+    da, db = np.array(a["history"]["pressure_drop"]), np.array(b["history"]["pressure_drop"])
+    return dict(max_difference_of_max=float(np.abs(da - db).max() / np.abs(db).max()),
+                wall_s=a["wall_s"], wall_half_s=b["wall_s"], peak_delay_s=a["peak_delay_s"],
+                pressure_jump_drop_percent=a["pressure_jump_drop_percent"])
 
+
+def main(argv=None):
     parser = ArgumentParser(prog="bleb_dt.py", description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("viscous", "poroelastic"), default="viscous")
     parser.add_argument("--dt", type=float, nargs="+", required=True)
@@ -45,31 +49,14 @@ def main(argv=None):
     for dt in args.dt:
         if not (0 < dt <= args.t_end):
             parser.error(f"argument --dt: must be in (0, t-end], got {dt}")
-    rows = []
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.keep or scratch
         Path(folder).mkdir(parents=True, exist_ok=True)
-        for dt in args.dt:
-            with ThreadPoolExecutor(args.jobs) as pool:
-                a, b = pool.map(lambda d: run(args.model, d, args.t_end, args.sample, folder, args.set), (dt, dt / 2))
-            row = {"dt": dt, "stable": a is not None, "stable_half": b is not None}
-            if a is not None and b is not None:
-                da, db = np.array(a["history"]["pressure_drop"]), np.array(b["history"]["pressure_drop"])
-                scale = np.abs(db).max()
-                row.update(max_difference_of_max=float(np.abs(da - db).max() / scale),
-                           wall_s=a["wall_s"], wall_half_s=b["wall_s"], peak_delay_s=a["peak_delay_s"],
-                           pressure_jump_drop_percent=a["pressure_jump_drop_percent"])
-            rows.append(row)
-            print(json.dumps(row), flush=True)
-    if args.json:
-        from fem_poroib.io import save_json_atomic
-
-        save_json_atomic(args.json, {"model": args.model, "t_end": args.t_end, "rows": rows})
+        rows = halving(args.dt, args.jobs, lambda d: run(args.model, d, args.t_end, args.sample, folder, args.set),
+                       compare)
+    save_rows(args.json, rows, model=args.model, t_end=args.t_end)
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

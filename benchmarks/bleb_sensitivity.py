@@ -18,7 +18,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_runs import ROOT, run_demo  # noqa: E402
+from demo_runs import run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
+from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 
 VARIANTS = {
     "Table 1 (our reading)": [],
@@ -44,9 +45,6 @@ def run(model, index, label, sets, t_end, dt, folder):
 
 
 def main(argv=None):
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import ArgumentParser
-
     parser = ArgumentParser(prog="bleb_sensitivity.py", description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("viscous", "poroelastic"), default="viscous")
     parser.add_argument("--t-end", dest="t_end", type=float, default=20.0)
@@ -73,15 +71,9 @@ def main(argv=None):
         print(f"| {row['variant']} | {row['pressure_jump_initial']:.2f} -> {row['pressure_jump_final']:.2f} | "
               f"{row['pressure_jump_drop_percent']:.1f}% | t = {row['peak_delay_s']:.2f} s | "
               f"{row['bleb_height_um']:.2f} µm | {row['area_change_percent']:.3f}% |")
-    if args.json:
-        from fem_poroib.io import save_json_atomic
-
-        save_json_atomic(args.json, {"model": args.model, "t_end": args.t_end, "rows": rows})
+    save_rows(args.json, rows, model=args.model, t_end=args.t_end)
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

@@ -10,22 +10,28 @@ updated exactly, so Δt is limited by the network and the fluid only (the elasti
     python3 benchmarks/crawl_dt.py --model poroelastic --dt 2.5e-5 --periods 0.1 --jobs 2
 """
 
-import json
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_runs import ROOT, run_demo  # noqa: E402
+from demo_runs import halving, run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
+from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
+
+
+def compare(a, b):
+    """The largest distance between the two centre trajectories, in µm and relative to the distance travelled."""
+    ca, cb = np.array(a["centroid"])[:, 1:], np.array(b["centroid"])[:, 1:]
+    travelled = np.abs(cb - cb[0]).max()
+    diff = float(np.linalg.norm(ca - cb, axis=1).max())
+    return dict(max_difference_um=diff, travelled_um=float(travelled),
+                relative=diff / travelled if travelled > 0 else None, speed=a["speed_um_per_s"],
+                speed_half=b["speed_um_per_s"], wall_s=a["wall_s"], wall_half_s=b["wall_s"], steps=a["steps"])
 
 
 def main(argv=None):
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import ArgumentParser
-
     parser = ArgumentParser(prog="crawl_dt.py", description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("elastic", "poroelastic"), default="elastic")
     parser.add_argument("--dt", type=float, nargs="+", required=True)
@@ -38,7 +44,6 @@ def main(argv=None):
     for dt in args.dt:
         if not (0 < dt < float("inf")):
             parser.error(f"argument --dt: must be finite and > 0, got {dt}")
-    rows = []
     with tempfile.TemporaryDirectory() as folder:
         def one(dt):
             return run_demo("crawl.py", ["--model", args.model, "--dt", repr(dt), "--periods", repr(args.periods),
@@ -46,29 +51,10 @@ def main(argv=None):
                                          "--progress", "0", "--snapshots", "2", *[f"--set={s}" for s in args.set]],
                             Path(folder) / f"{dt:g}.json")
 
-        for dt in args.dt:
-            with ThreadPoolExecutor(args.jobs) as pool:
-                a, b = pool.map(one, (dt, dt / 2))
-            row = {"dt": dt, "stable": a is not None, "stable_half": b is not None}
-            if a is not None and b is not None:
-                ca, cb = np.array(a["centroid"])[:, 1:], np.array(b["centroid"])[:, 1:]
-                travelled = np.abs(cb - cb[0]).max()
-                diff = float(np.linalg.norm(ca - cb, axis=1).max())
-                row.update(max_difference_um=diff, travelled_um=float(travelled),
-                           relative=diff / travelled if travelled > 0 else None,
-                           speed=a["speed_um_per_s"], speed_half=b["speed_um_per_s"],
-                           wall_s=a["wall_s"], wall_half_s=b["wall_s"], steps=a["steps"])
-            rows.append(row)
-            print(json.dumps(row), flush=True)
-    if args.json:
-        from fem_poroib.io import save_json_atomic
-
-        save_json_atomic(args.json, {"model": args.model, "periods": args.periods, "rows": rows})
+        rows = halving(args.dt, args.jobs, one, compare)
+    save_rows(args.json, rows, model=args.model, periods=args.periods)
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

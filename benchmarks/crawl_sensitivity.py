@@ -16,7 +16,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from demo_runs import ROOT, run_demo  # noqa: E402
+from demo_runs import run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
+from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 
 ACTIVE = "networks.cytoskeleton.active={{ A = {A}, wavelength = 1200.0, period = 100.0 }}"
 VARIANTS = {
@@ -32,9 +33,6 @@ KEYS = ("speed_um_per_s", "mean_abs_traction", "mean_abs_traction_nondimensional
 
 
 def main(argv=None):
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import ArgumentParser
-
     parser = ArgumentParser(prog="crawl_sensitivity.py", description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("elastic", "poroelastic"), default="elastic")
     parser.add_argument("--periods", type=float, default=2.0)
@@ -64,15 +62,9 @@ def main(argv=None):
         else:
             print(f"| {r['variant']} | {r['speed_um_per_s']:.3g} | {r['mean_abs_traction']:.3g} | "
                   f"{r['mean_abs_traction_nondimensional']:.3g} | {r['lateral_drift_um']:.3g} |")
-    if args.json:
-        from fem_poroib.io import save_json_atomic
-
-        save_json_atomic(args.json, {"model": args.model, "periods": args.periods, "rows": rows})
+    save_rows(args.json, rows, model=args.model, periods=args.periods)
     return 0
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    from fem_poroib.cli import run_main
-
     run_main(main)

@@ -25,7 +25,6 @@ in a rotating background flow.
     python3 benchmarks/stability.py --quick --json out/stability_quick.json
 """
 
-import json
 import math
 import sys
 import time
@@ -39,9 +38,11 @@ sys.path.insert(0, str(ROOT))
 from mpi4py import MPI  # noqa: E402
 
 from fem_poroib import meshes  # noqa: E402
+from fem_poroib.cli import ArgumentParser, printer, quiet_logging, run_main  # noqa: E402
 from fem_poroib.errors import InstabilityError  # noqa: E402
 from fem_poroib.forces import HyperelasticForce, neo_hookean  # noqa: E402
 from fem_poroib.fluid import FluidCoupling  # noqa: E402
+from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
 from fem_poroib.stepping import SDIRK2, Simulation, elastic_spectral_radius, spectral_radius  # noqa: E402
 from fem_poroib.structures import Network  # noqa: E402
 from fem_poroib.system import PoroelasticSystem  # noqa: E402
@@ -220,12 +221,10 @@ def study(case, comm):
 
 
 def plot(rows, path):
-    import matplotlib
+    import matplotlib  # only where a figure is asked for
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from fem_poroib.io import save_figure_atomic
 
     fig, ax = plt.subplots(figsize=(8, 5))
     names = [r["case"] for r in rows]
@@ -247,9 +246,6 @@ def plot(rows, path):
 
 
 def main(argv=None):
-    from fem_poroib.cli import ArgumentParser, printer, quiet_logging
-    from fem_poroib.io import save_json_atomic
-
     quiet_logging()
     parser = ArgumentParser(prog="stability.py", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="three small cases (N = 32)")
@@ -286,6 +282,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from fem_poroib.cli import run_main
-
     run_main(main)
