@@ -1,6 +1,13 @@
 """Helpers shared by the tests: a central-difference force check and a demo launcher."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def max_force_error(energy, positions, forces, nodes, eps=1e-6):
@@ -24,14 +31,8 @@ def max_force_error(energy, positions, forces, nodes, eps=1e-6):
 def launch(args, nproc=1, timeout=600, oversubscribe=False):
     """Run ``python ARGS`` from the repository root (under ``mpirun -n nproc`` if nproc > 1; more ranks
     than cores only with ``oversubscribe``)."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parent.parent
     cmd = [sys.executable, *map(str, args)]
     if nproc > 1:
         cmd = ["mpirun", "-n", str(nproc), *(["--oversubscribe"] if oversubscribe else []), *cmd]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=root,
-                          env=dict(os.environ, PYTHONPATH=str(root)))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))

@@ -1,6 +1,7 @@
 """The blebbing cell (Sec. 4.1) in short runs: the bleb starts where the links were cut."""
 
 import json
+import math
 from pathlib import Path
 
 import h5py
@@ -8,7 +9,9 @@ import numpy as np
 import pytest
 from helpers import launch
 
+from fem_poroib.cli import load_script
 from fem_poroib.io.paraview import read_vti, read_vtp
+from fem_poroib.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -77,14 +80,8 @@ def test_bad_input(tmp_path, args, name):
 
 
 def test_largest_bleb_pressure():
-    import math
-    import sys
-
-    sys.path.insert(0, str(ROOT / "demos"))
-    from bleb_balance import cap_pressure, largest_bleb_pressure
-
-    from fem_poroib.scene import load_scene
-
+    balance = load_script(ROOT / "demos" / "bleb_balance.py")  # a demo script, not a package module
+    cap_pressure, largest_bleb_pressure = balance.cap_pressure, balance.largest_bleb_pressure
     dp, a, l0 = largest_bleb_pressure(load_scene(ROOT / "demos" / "bleb_viscous.toml"))
     assert abs(a - 10 * math.sin(11 * math.pi / 160)) < 1e-12 and abs(l0 - 2 * 10 * 11 * math.pi / 160) < 1e-12
     half_circle = (40 + 4 * (math.pi * a / l0 - 1)) / a  # the two branches meet at the half-circle

@@ -1,6 +1,10 @@
 """The crawling cell's parts (Sec. 4.2): active contraction, adhesion points, the two scenes."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,11 +12,12 @@ import pytest
 from helpers import launch, max_force_error
 from mpi4py import MPI
 
-from fem_poroib import meshes
+from fem_poroib import fluid, meshes
 from fem_poroib.forces import ActiveContraction
-from fem_poroib.scene import build, load_scene
-from fem_poroib.structures import Network
 from fem_poroib.forces.adhesion import Adhesions
+from fem_poroib.scene import build, load_scene
+from fem_poroib.stepping import Simulation
+from fem_poroib.structures import Network
 from fem_poroib.system import Clock
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -133,9 +138,6 @@ def test_adhesion_and_substrate_forces_balance(capsule):
 
 
 def test_elastic_scene_builds_no_fluid_and_never_calls_stokes(monkeypatch):
-    from fem_poroib import fluid
-    from fem_poroib.stepping import Simulation
-
     def refuse(*args, **kwargs):
         raise AssertionError("the elastic cell called the Stokes solver")
 
@@ -164,8 +166,6 @@ def test_crawl_demo_short(tmp_path, nproc):
     r = launch([ROOT / "demos" / "crawl.py", "--model", "elastic", "--periods", "0.2", "--out", tmp_path,
                 "--json", path, "--output", tmp_path / "pv"], nproc)
     assert r.returncode == 0, r.stderr
-    import json
-
     s = json.loads(path.read_text())
     for key in ("speed_um_per_s", "mean_abs_traction", "centroid", "dt", "steps", "wall_s"):
         assert key in s
@@ -176,8 +176,6 @@ def test_crawl_demo_short(tmp_path, nproc):
 
 def test_poroelastic_crawl_serial_equals_parallel(tmp_path):
     """Network, membrane, links, adhesion points and fluid: 400 steps on 1 and 2 ranks agree."""
-    import json
-
     runs = []
     for nproc in (1, 2):
         path = tmp_path / f"p{nproc}.json"
@@ -194,10 +192,6 @@ def test_poroelastic_crawl_serial_equals_parallel(tmp_path):
 
 def test_closed_stdout_ends_quietly(tmp_path):
     """`crawl.py ... | head -c 10`: no PETSc signal error, no MPI abort (SIGPIPE takes its default)."""
-    import os
-    import subprocess
-    import sys
-
     cmd = (f"{sys.executable} {ROOT / 'demos' / 'crawl.py'} --model elastic --periods 0.1 --progress 0 "
            f"--out {tmp_path} | head -c 10")
     r = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=300, cwd=ROOT,
