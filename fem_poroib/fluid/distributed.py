@@ -303,7 +303,7 @@ class SlabTransfer(StencilTransfer):
         self._interp_loop(pad, self._base, self._wts, Uh)
         t2 = time.perf_counter()
         back = self._alltoallv(Uh, self._recv_counts, self._send_counts, d)
-        out = self._out_array(out, (self._M, d), np.empty)
+        out = np.empty((self._M, d)) if out is None else self._checked_out(out, (self._M, d))
         out[:] = 0.0  # the points of a rank that lost them were not sent: their values are zero
         out[self._order] = back
         self.timers["exchange"] += (t1 - t0) + (time.perf_counter() - t2)

@@ -294,9 +294,9 @@ class DeltaKernel:
         out = self.formula(r)
         return out if np.ndim(r) else float(out)
 
-    def stencil(self, X, inv_h, N, lim, base, wts, work):
-        """:func:`stencil` with this kernel (``work``: (2, >= M d) float64); True if every point was placed."""
-        return stencil(X, inv_h, N, self.kid, lim, work[0], work[1], base, wts) > 0
+    def stencil(self, X, inv_h, N, lim, base, wts, S, Q):
+        """:func:`stencil` with this kernel (S, Q: float64 work arrays of M d entries or more); True if all were placed."""
+        return stencil(X, inv_h, N, self.kid, lim, S, Q, base, wts) > 0
 
     def check_compiled(self):
         """A ParameterError unless :func:`stencil` has compiled weights of this kernel's width for its kid."""

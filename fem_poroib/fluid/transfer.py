@@ -403,7 +403,7 @@ class StencilTransfer:
         d, w = self.grid.dim, self.kernel.width
         self._base_buf = np.zeros((cap, d), dtype=np.int32)
         self._wts_buf = np.zeros((cap, d, w), dtype=np.float64)
-        self._work = np.zeros((2, cap * d), dtype=np.float64)
+        self._work = (np.zeros(cap * d), np.zeros(cap * d))
 
     def _positions(self, X):
         """X as a C-contiguous float64 (M, d) array (a ParameterError if it has another shape)."""
@@ -422,7 +422,7 @@ class StencilTransfer:
         if M > self._base_buf.shape[0]:
             self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
         base, wts = self._base_buf[:M], self._wts_buf[:M]
-        placed = self.kernel.stencil(X, self._inv_h, self.grid.N, self._lim, base, wts, self._work)
+        placed = self.kernel.stencil(X, self._inv_h, self.grid.N, self._lim, base, wts, *self._work)
         return placed, base, wts
 
     def _lost(self, value):
@@ -448,10 +448,8 @@ class StencilTransfer:
             raise ParameterError("X", "set_points must be called before spread/interpolate", None)
 
     @staticmethod
-    def _out_array(out, shape, make):
-        """``make(shape)`` if ``out`` is None, else ``out``, checked to be a C-contiguous float64 array of that shape."""
-        if out is None:
-            return make(shape)
+    def _checked_out(out, shape):
+        """``out``, checked to be a C-contiguous float64 array of that shape (a ParameterError if not)."""
         if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64
                 or not out.flags.c_contiguous):
             raise ParameterError("out", f"must be a C-contiguous float64 array of shape {shape}",
@@ -510,7 +508,8 @@ class Transfer(StencilTransfer):
         """Grid force density f (d, N, .., N) from the nodal forces F (M, d) at the current points."""
         self._check_ready()
         F = self._forces(F)
-        out = self._out_array(out, self.grid.vector_shape, empty_grid)  # aligned: the FFTW plans take it as is
+        shape = self.grid.vector_shape
+        out = empty_grid(shape) if out is None else self._checked_out(out, shape)  # aligned: FFTW takes it as is
         self._spread_loop(F, self._base, self._wts, self._scale, out)
         if self._reduce:
             self.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
@@ -522,6 +521,7 @@ class Transfer(StencilTransfer):
         u = np.ascontiguousarray(u, dtype=np.float64)
         if u.shape != self.grid.vector_shape:
             raise ParameterError("u", f"must have shape {self.grid.vector_shape}", u.shape)
-        out = self._out_array(out, (self._M, self.grid.dim), np.empty)
+        shape = (self._M, self.grid.dim)
+        out = np.empty(shape) if out is None else self._checked_out(out, shape)
         self._interp_loop(u, self._base, self._wts, out)
         return out
