@@ -1,7 +1,7 @@
 """Command-line front ends: one-line errors, exit codes, and the ``fem-poroib`` command.
 
 Exit status: 0 success, 2 bad input (:class:`ParameterError`, bad option), 3 a run that went
-unstable (:class:`InstabilityError`), 130 a run stopped by Ctrl-C after writing a checkpoint
+unstable (:class:`InstabilityError`), 130 / 143 a run stopped by SIGINT / SIGTERM after writing a checkpoint
 (:class:`Interrupted`).  Only rank 0 prints.
 
 The demos share the options and checks below (``add_*_argument``, :func:`final_time`,
@@ -127,7 +127,7 @@ def run_main(main, argv=None, prog=None):
         sys.exit(3)
     except Interrupted as exc:
         _say(f"{prog}: {exc}")
-        sys.exit(130)
+        sys.exit(exc.status)
     sys.exit(code or 0)
 
 

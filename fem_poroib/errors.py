@@ -3,8 +3,8 @@
 A :class:`ParameterError` names the parameter, the allowed range and the value
 that was given, in one line; the command-line front ends turn it into exit
 status 2 with no traceback.  An :class:`InstabilityError` is raised by a run
-that went unstable (exit status 3); :class:`Interrupted` by a run stopped with
-Ctrl-C after writing its checkpoint (exit status 130).
+that went unstable (exit status 3); :class:`Interrupted` by a run stopped by
+SIGINT or SIGTERM after writing its checkpoint (exit status 130 or 143).
 """
 
 __all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer"]
@@ -35,7 +35,15 @@ class InstabilityError(RuntimeError):
 
 
 class Interrupted(RuntimeError):
-    """A run stopped by SIGINT after writing a checkpoint; the message says where."""
+    """A run stopped by a signal after writing a checkpoint; the message says where, ``status`` is
+    the exit status (130 for SIGINT, 143 for SIGTERM: 128 + the signal number)."""
+
+    def __init__(self, message, status=130):
+        super().__init__(message)
+        self.status = int(status)
+
+    def __reduce__(self):
+        return (type(self), (str(self), self.status))
 
 
 def check(condition, name, allowed, value=None):

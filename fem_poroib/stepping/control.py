@@ -66,6 +66,11 @@ class StepControl:
         self.rho = spectral_radius(self.system)
         return self.integrator.stability_limit(self.rho)
 
+    def shift_origin(self, t, step):
+        """Move the clock's origin: step ``step`` is at time ``t`` (after a step of another length)."""
+        self.t0, self.n0 = float(t), int(step)
+        self.adapt_steps = self._steps(self.adapt_time)
+
     # --- adaptation ---------------------------------------------------------------------------
     def adapt_due(self, step):
         return bool(self.adapt_steps) and step > self.n0 and (step - self.n0) % self.adapt_steps == 0
@@ -92,7 +97,7 @@ class StepControl:
     def in_layer(self, t):
         return t < self.initial_layer - 1e-9 * self.dt
 
-    def layer_step(self):
+    def layer_step(self, dt=None):
         """A step inside the initial layer: explicit Euler substeps at 0.8 of its stable step.
 
         Forces that switch on at t = 0 (the crawling cell's contraction) excite the fastest modes;
@@ -100,7 +105,7 @@ class StepControl:
         for the rest of the run.  Inside ``initial_layer`` each step is cut into Euler substeps
         below 2/ρ (ρ estimated once, at the first such step), which resolves the layer.
         """
-        system, dt = self.system, self.dt
+        system, dt = self.system, self.dt if dt is None else dt
         if self._layer_substeps is None:
             if self.rho is None:
                 self.rho = spectral_radius(system)

@@ -1,9 +1,12 @@
 """The guard of a run: check the state, keep the last good one, restore it on failure.
 
-Every ``check_every`` steps (and before anything is written or handed back) the system's state
-is checked for NaN/Inf, inverted elements and points lost off the grid (collective).  A good
-state is kept; on failure the kept state is restored and :func:`blame` names the force term that
-grew most between it and the bad state.
+Every ``check_every`` steps (and before anything is written or handed back: at the end of every
+``advance``, before every checkpoint) the system's state is checked (collective) for NaN/Inf,
+inverted elements, points lost off the grid, and points that moved faster than one grid spacing
+per step since the last good state (``speed_limit``: the immersed boundary method's own limit,
+u Δt < h, far above any usable step; an unstable run crosses it long before its numbers
+overflow).  A good state is kept; on failure the kept state is restored and :func:`blame` names
+the force term that grew most between it and the bad state.
 """
 
 import math
@@ -28,16 +31,34 @@ class Guard:
         self.every = int(check_every)
         self.kept = system.copy_state()
         self.kept_step = 0
+        self.n_bodies = len(system.bodies)  # the first arrays of the state are the bodies' positions
+        # the fluid's grid spacing, else the finest structure's point spacing
+        self.speed_limit = system.fluid.grid.h if system.fluid is not None else \
+            min(b.structure.spacing for b in system.bodies)
 
     def due(self, step):
         return step - self.kept_step >= self.every
 
     def check(self, step):
         """Check the state at ``step`` (collective): None and keep it, or what is wrong."""
-        problem = self.system.state_check()
+        problem = self.system.state_check() or self._too_fast(step)
         if problem is None:
             self.keep(step)
         return problem
+
+    def _too_fast(self, step):
+        """What is wrong if some point moved more than ``speed_limit`` per step since the kept state (collective)."""
+        steps = step - self.kept_step
+        if steps <= 0:
+            return None
+        current = self.system.state_arrays()
+        local = max((float(np.max(np.abs(c - k))) for c, k in zip(current[:self.n_bodies], self.kept) if c.size),
+                    default=0.0)
+        moved = self.system.comm.allreduce(local, op=MPI.MAX) if self.system.comm.size > 1 else local
+        if not moved <= self.speed_limit * steps:  # NaN counts as too fast
+            return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
+                    f"{self.speed_limit:.3g} (blowing up)")
+        return None
 
     def keep(self, step):
         """Take the current state as the last good one, at ``step``."""

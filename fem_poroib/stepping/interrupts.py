@@ -1,50 +1,78 @@
-"""Interrupts: a signal asks every rank to stop at the same step.
+"""Interrupts: a signal asks every rank to stop at the same step, write a checkpoint and exit.
 
-Inside :meth:`Interrupts.catching` a SIGINT (Ctrl-C) only sets a flag; every
-:data:`Interrupts.EVERY` steps the ranks agree on it (one small reduction), so that all of them
-stop at the same step and the collectives of the checkpoint that follows do not hang.
+Inside :meth:`Interrupts.catching` SIGINT (Ctrl-C) and SIGTERM (what ``kill``, Slurm and PBS
+send before killing a job, and what ``mpirun`` forwards to every rank when it is interrupted)
+only record the signal.  The ranks agree on it at a common step (one small reduction), so that
+all of them stop together and the collectives of the checkpoint that follows cannot hang.  They
+agree every step while steps are slow and at most every :data:`Interrupts.EVERY` steps when
+they are fast, aiming at :data:`Interrupts.LATENCY` seconds between looks (``mpirun`` kills its
+ranks one second after forwarding a signal).  A second signal exits at once with the signal's
+status; the checkpoint files are written atomically, so the previous checkpoint stays whole.
 """
 
 import contextlib
+import os
 import signal
 import threading
+import time
 
+import numpy as np
 from mpi4py import MPI
 
-__all__ = ["Interrupts"]
+__all__ = ["Interrupts", "EXIT_STATUS"]
+
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal number, as a shell reports it
 
 
 class Interrupts:
-    """The interrupt flag of a run and the ranks' common look at it."""
+    """The signal a run received, and the ranks' common look at it."""
 
-    EVERY = 10  # steps between the ranks' common look at the flag
+    EVERY = 10  # the most steps between two looks
+    LATENCY = 0.05  # seconds aimed at between two looks
 
     def __init__(self, comm):
         self.comm = comm
-        self.flag = False
+        self.signum = 0  # the first signal received, 0 if none
+        self._interval = 1
+        self._last = None  # (wall time, step) of the last look
 
     @contextlib.contextmanager
     def catching(self):
-        """Within this block SIGINT sets the flag instead of raising KeyboardInterrupt."""
+        """Within this block SIGINT and SIGTERM are recorded instead of ending the process."""
         if threading.current_thread() is not threading.main_thread():
             yield self
             return
-        previous = signal.getsignal(signal.SIGINT)
+        previous = {s: signal.getsignal(s) for s in EXIT_STATUS}
 
         def handler(signum, frame):
-            self.flag = True
+            if self.signum:  # the second signal: leave now, the last checkpoint is whole
+                os.write(2, f"signal {signum} again: exiting without a checkpoint (the previous one is kept)\n"
+                         .encode())
+                os._exit(EXIT_STATUS.get(signum, 128 + signum))
+            self.signum = signum
 
-        signal.signal(signal.SIGINT, handler)
+        for s in EXIT_STATUS:
+            signal.signal(s, handler)
         try:
             yield self
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for s, h in previous.items():
+                signal.signal(s, h)
 
     def agreed(self, step):
-        """True, on every rank, if some rank was interrupted (looked at every EVERY steps; collective)."""
-        if step % self.EVERY:
-            return False
-        flag = self.flag
-        if self.comm.size > 1:  # every rank stops at the same step, or the collectives would hang
-            flag = self.comm.allreduce(flag, op=MPI.LOR)
-        return flag
+        """The signal some rank received (0: none), the same on every rank; looked at every few steps (collective)."""
+        if self.comm.size == 1:
+            return self.signum
+        now = time.perf_counter()
+        if self._last is None or step < self._last[1]:  # the first look, or a restart from an earlier step
+            self._last = (now, step)
+        if step - self._last[1] < self._interval:
+            return 0
+        seconds, steps = now - self._last[0], step - self._last[1]
+        want = int(min(self.EVERY, max(1, self.LATENCY * steps / seconds))) if seconds > 0 else self.EVERY
+        mine = np.array([self.signum, -want], dtype=np.int64)
+        both = np.empty_like(mine)
+        self.comm.Allreduce(mine, both, op=MPI.MAX)  # every rank: the signal, and the shortest interval wanted
+        self._interval = int(-both[1])
+        self._last = (now, step)
+        return int(both[0])

@@ -23,14 +23,15 @@ largest stable Δt estimated at the last good state.  Checkpoints hold the whole
 
 import contextlib
 import math
+import signal
 import time
 
-from ..errors import InstabilityError, Interrupted, check
+from ..errors import InstabilityError, Interrupted, check, is_real
 from .checkpointer import Checkpointer
 from .control import StepControl
 from .guard import Guard
 from .implicit import NewtonFailure
-from .interrupts import Interrupts
+from .interrupts import EXIT_STATUS, Interrupts
 from .progress import Progress
 from .schemes import Integrator, get_integrator
 
@@ -125,19 +126,35 @@ class Simulation:
             self.wall += time.perf_counter() - self._tick
 
     def advance_to(self, t_target):
-        """Step to the step nearest ``t_target`` (``t`` says where the run is)."""
-        n = round((t_target - self.t) / self.dt)
-        check(n >= 0, "t", f"target time must not be before the current time {self.t}", t_target)
-        while n > 0:
-            self.advance(n, _until_dt_changes=True)
-            n = round((t_target - self.t) / self.dt)
+        """Step to ``t_target`` exactly: whole steps of Δt, then one shorter step for what is left
+        (more than 10⁻⁹ Δt); the clock's origin then moves to ``t_target``, as when Δt changes."""
+        check(is_real(t_target) and t_target >= self.t - 1e-9 * self.dt, "t",
+              f"target time must not be before the current time {self.t}", t_target)
+        while (t_target - self.t) / self.dt > 1 - 1e-9:
+            self.advance(max(1, math.floor((t_target - self.t) / self.dt + 1e-9)), _until_dt_changes=True)
+        rest = t_target - self.t
+        if rest > 1e-9 * self.dt:
+            self._tick = time.perf_counter()
+            try:
+                self._step(last=True, stop_if_dt_changes=False, dt=rest)
+            finally:
+                self.system.clock.t = self.t
+                self.wall += time.perf_counter() - self._tick
 
-    def _step(self, last, stop_if_dt_changes):
-        """One step of the loop; False if it stopped before stepping because Δt changed."""
+    def _step(self, last, stop_if_dt_changes, dt=None):
+        """One step of the loop; False if it stopped before stepping because Δt changed.
+
+        ``dt`` shorter than Δt: the last step to an end time between two steps (not adapted)."""
         control = self.control
         t = control.time(self.step_count)
         self.system.clock.t = t
-        if control.in_layer(t):
+        if dt is not None:
+            if control.in_layer(t):
+                control.layer_step(dt)
+            else:
+                self._step_integrator(dt)
+            control.shift_origin(t + dt, self.step_count + 1)
+        elif control.in_layer(t):
             control.layer_step()
         else:
             if control.adapt_due(self.step_count):
@@ -145,24 +162,27 @@ class Simulation:
                     self._check()
                 if control.adapt(self.step_count) and stop_if_dt_changes:
                     return False  # advance_to recounts the steps left with the new dt
-            try:
-                self.integrator.step(control.dt)
-            except NewtonFailure as exc:  # raised on every rank together (its norms are global)
-                self.step_count += 1
-                self._fail(str(exc))
+            self._step_integrator(control.dt)
         self.step_count += 1
         self.steps_run += 1
         checkpoint_due = self.checkpoints.due(self.step_count)
-        interrupted = self.interrupts.agreed(self.step_count)
-        if self.guard.due(self.step_count) or last or checkpoint_due or interrupted:
+        signum = self.interrupts.agreed(self.step_count)
+        if self.guard.due(self.step_count) or last or checkpoint_due or signum:
             self._check()  # nothing unchecked is ever written or handed back
         if checkpoint_due:
             with self._not_stepping():
                 self.checkpoint(self.checkpoints.path)
-        if interrupted:
-            self._stop_interrupted()
+        if signum:
+            self._stop_interrupted(signum)
         self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
         return True
+
+    def _step_integrator(self, dt):
+        try:
+            self.integrator.step(dt)
+        except NewtonFailure as exc:  # raised on every rank together (its norms are global)
+            self.step_count += 1
+            self._fail(str(exc))
 
     def _check(self):
         problem = self.guard.check(self.step_count)
@@ -180,16 +200,17 @@ class Simulation:
 
     # --- interrupts ---------------------------------------------------------------------------
     def interruptible(self):
-        """Within this block SIGINT stops the run cleanly at the next common check (every few steps)."""
+        """Within this block SIGINT and SIGTERM stop the run at a step every rank agrees on, with a checkpoint."""
         return self.interrupts.catching()
 
-    def _stop_interrupted(self):
+    def _stop_interrupted(self, signum):
         with self._not_stepping():
             path = self.checkpoints.path or self.checkpoints.failure_path
             if path is not None:
                 self.checkpoint(path)
-        raise Interrupted(f"interrupted at step {self.step_count} (t = {self.t:.6g}); "
-                          + (f"checkpoint written to {path}" if path else "no checkpoint file given"))
+        raise Interrupted(f"interrupted at step {self.step_count} (t = {self.t:.6g}) by {signal.Signals(signum).name}; "
+                          + (f"checkpoint written to {path}" if path else "no checkpoint file given"),
+                          status=EXIT_STATUS.get(signum, 128 + signum))
 
     # --- checkpoints --------------------------------------------------------------------------
     def checkpoint(self, path, **extra):

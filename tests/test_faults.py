@@ -1,0 +1,133 @@
+"""Faults of a run: signals (serial and under mpirun), a blow-up between checks, an end time between steps.
+
+Every process runs under a timeout, so a hang fails the test instead of stalling the suite.
+"""
+
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DEMO = ROOT / "demos" / "radial_relaxation.py"
+ENV = dict(os.environ, PYTHONUNBUFFERED="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+
+
+def start(args, nproc=1):
+    """Start the radial demo (serially or under mpirun) and return once it is stepping."""
+    cmd = [sys.executable, "-u", str(DEMO), *args]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                         start_new_session=True)
+    sel = selectors.DefaultSelector()
+    sel.register(p.stdout, selectors.EVENT_READ)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if sel.select(timeout=1.0) and "L2/qmax" in p.stdout.readline():
+            time.sleep(0.5)  # well inside the stepping loop
+            return p
+        if p.poll() is not None:
+            break
+    p.kill()
+    raise AssertionError("the demo never started stepping: " + p.stderr.read()[-2000:])
+
+
+def finish(p, timeout=60):
+    try:
+        out, err = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    return p.returncode, err
+
+
+def rank_pids(p):
+    """The pids of the ranks mpirun ``p`` started."""
+    out = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True, timeout=10).stdout
+    return [int(x) for x in out.split()]
+
+
+def assert_checkpoint(path, signame, err):
+    assert f"by {signame}; checkpoint written to {path}" in err and "Traceback" not in err, err[-2000:]
+    saved = np.load(path)
+    assert int(saved["steps"]) > 0 and np.all(np.isfinite(saved["q"]))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_signal_serial_writes_a_checkpoint_and_exits_with_its_status(tmp_path, sig):
+    ck = tmp_path / "c.npz"
+    p = start(["--N", "32", "--t-end", "100", "--checkpoint", str(ck)])
+    p.send_signal(sig)
+    code, err = finish(p)
+    assert code == 128 + sig, err
+    assert_checkpoint(ck, signal.Signals(sig).name, err)
+
+
+def test_sigterm_to_mpirun_stops_every_rank_with_a_checkpoint(tmp_path):
+    """mpirun forwards the signal to its ranks as SIGTERM and kills them one second later: they
+    agree on the step, write the checkpoint and exit before that (mpirun itself then exits 1)."""
+    ck = tmp_path / "c.ckpt"
+    p = start(["--N", "32", "--t-end", "100", "--checkpoint", str(ck)], nproc=2)
+    t0 = time.time()
+    p.send_signal(signal.SIGTERM)
+    code, err = finish(p)
+    assert code != 0 and time.time() - t0 < 10
+    assert f"by SIGTERM; checkpoint written to {ck}" in err and "Traceback" not in err, err[-2000:]
+    manifest = np.load(ck / "manifest.npz")
+    assert int(manifest["ranks"]) == 2 and (ck / str(manifest["step"]) / "rank00001.npz").exists()
+
+
+def test_sigterm_to_one_rank_stops_both(tmp_path):
+    """A signal to one rank only (a scheduler's kill of one task) stops every rank at the same step."""
+    ck = tmp_path / "c.npz"
+    p = start(["--N", "32", "--t-end", "100", "--checkpoint", str(ck)], nproc=2)
+    pids = rank_pids(p)
+    assert len(pids) == 2
+    os.kill(pids[-1], signal.SIGTERM)
+    code, err = finish(p)
+    assert code == 143, err[-2000:]
+    assert_checkpoint(ck, "SIGTERM", err)
+
+
+def test_second_signal_exits_at_once_and_keeps_the_last_checkpoint(tmp_path):
+    ck = tmp_path / "c.npz"
+    p = start(["--N", "64", "--t-end", "100", "--checkpoint", str(ck), "--checkpoint-every", "0.02"])
+    time.sleep(1.0)
+    before = np.load(ck)["steps"]
+    p.send_signal(signal.SIGTERM)
+    p.send_signal(signal.SIGTERM)
+    code, err = finish(p)
+    assert code == 143 and ("again: exiting without a checkpoint" in err or "by SIGTERM" in err), err[-2000:]
+    saved = np.load(ck)  # whole: the previous checkpoint or the one of the first signal
+    assert int(saved["steps"]) >= int(before) and np.all(np.isfinite(saved["q"]))
+
+
+def test_blow_up_between_checks_is_never_reported_as_success(tmp_path):
+    """The viscous bleb at 10x its stable step: the run stops with exit 3 and keeps its last good state;
+    the final checkpoint is not written."""
+    ck = tmp_path / "bleb.npz"
+    out = subprocess.run([sys.executable, "-m", "fem_poroib.cli", "run", str(ROOT / "demos" / "bleb_viscous.toml"),
+                          "--set", "time.dt=1e-2", "--t-end", "0.05", "--checkpoint", str(ck), "--progress", "0"],
+                         capture_output=True, text=True, timeout=300, env=ENV)
+    assert out.returncode == 3, out.stderr
+    assert "unstable at step" in out.stderr and "Traceback" not in out.stderr
+    assert not ck.exists()
+    last_good = np.load(tmp_path / "bleb.last_good.npz")
+    assert all(np.all(np.isfinite(last_good[k])) for k in last_good.files if last_good[k].dtype.kind == "f")
+
+
+def test_end_time_between_steps_is_reached_exactly(tmp_path):
+    """t-end = 0.001 with dt = 3e-4: three steps and one of 1e-4; the saved time is t-end."""
+    save = tmp_path / "r.npz"
+    out = subprocess.run([sys.executable, str(DEMO), "--N", "32", "--dt", "3e-4", "--t-end", "0.001", "--save",
+                          str(save)], capture_output=True, text=True, timeout=300, env=ENV)
+    assert out.returncode == 0, out.stderr
+    saved = np.load(save)
+    assert abs(float(saved["t"]) - 0.001) < 1e-15 and int(saved["steps"]) == 4
