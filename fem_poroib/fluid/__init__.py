@@ -1,10 +1,13 @@
 """The fluid and its coupling to the structures: the periodic grid, Stokes by FFT, delta kernels, S and S*.
 
 * :mod:`~fem_poroib.fluid.stokes` -- :class:`PeriodicGrid` and the spectral Stokes solver (eqs. 14, 38);
-* :mod:`~fem_poroib.fluid.kernels` -- the regularized delta kernels (Peskin 4-point, 3-point, cosine);
-* :mod:`~fem_poroib.fluid.transfer` -- spreading S (eq. 10) and interpolation S* (eq. 11) on the
-  replicated grid;
-* :mod:`~fem_poroib.fluid.distributed` -- the same on x-slabs of a distributed grid (mpi4py-fft);
+* :mod:`~fem_poroib.fluid.kernels` -- the regularized delta kernels (Peskin 4-point, 3-point, cosine):
+  each kernel's formula and the compiled stencil pass, the one file a new kernel touches;
+* :mod:`~fem_poroib.fluid.transfer` -- spreading S (eq. 10) and interpolation S* (eq. 11): the
+  compiled loops, :class:`~fem_poroib.fluid.transfer.StencilTransfer` (what every transfer shares)
+  and :class:`Transfer` on the replicated grid;
+* :mod:`~fem_poroib.fluid.distributed` -- the same on x-slabs of a distributed grid (mpi4py-fft):
+  :class:`~fem_poroib.fluid.distributed.DistributedStokes`, ``SlabTransfer``;
 * :mod:`~fem_poroib.fluid.coupling` -- :class:`FluidCoupling`: grid + solver + transfer, by layout.
 """
 

@@ -231,10 +231,9 @@ class SlabTransfer(StencilTransfer):
         ParameterError on every rank; with ``strict=False`` the rank that has it sends no points
         (its interpolated values are zero) and returns False.
         """
-        X = self._positions(X)
-        d = self.grid.dim
         t0 = time.perf_counter()
-        ok, base, _ = self._stencil(X)
+        X, ok, base, _ = self._stencil(X)
+        d = self.grid.dim
         bad = not ok
         if self._size > 1:
             bad = self.comm.allreduce(bad, op=MPI.LOR)
@@ -254,7 +253,7 @@ class SlabTransfer(StencilTransfer):
             self._recv_counts[:] = self._send_counts
         Xh = self._alltoallv(X[self._order], self._send_counts, self._recv_counts, d)
         t1 = time.perf_counter()
-        _, base, wts = self._stencil(Xh)  # their owners placed these points
+        _, _, base, wts = self._stencil(Xh)  # their owners placed these points
         base[:, 0] -= self.lo  # local x-plane, in [0, n): the stencil ends in the ghost planes
         self._placed(X.shape[0], base, wts)
         self.timers["exchange"] += t1 - t0
@@ -262,7 +261,6 @@ class SlabTransfer(StencilTransfer):
 
     def spread(self, F):
         """This rank's slab (d, n_x, N, ..) of the force density from the nodal forces F (M, d) of its points."""
-        self._check_ready()
         F = self._forces(F)
         d, g, n = self.grid.dim, self.ghost, self.n
         t0 = time.perf_counter()
@@ -283,7 +281,8 @@ class SlabTransfer(StencilTransfer):
 
     def interpolate(self, u, out=None):
         """Values U (M, d) at this rank's points of the field whose slab ``u`` (d, n_x, N, ..) this rank holds."""
-        self._check_ready()
+        if not self._ready:
+            self._no_points()
         d, g, n = self.grid.dim, self.ghost, self.n
         u = np.asarray(u, dtype=np.float64)
         if u.shape != self.local_shape:

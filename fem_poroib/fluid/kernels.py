@@ -68,13 +68,15 @@ Each kernel is written here in the two forms its users need, side by side:
 :meth:`DeltaKernel.stencil`: for each coordinate the wrapped base index, the first of
 the w nodes base, .., base + w - 1 with base = floor(s - (w mod 2)/2) - (w//2 - 1), and
 its w weights.  It runs as three branch-free loops over the M d coordinates that LLVM
-vectorises: the wrap into [0, N) with the kernel's root, the weights, the base indices
-(the root has its loop so that the square root vectorises; computing the weights
-inside the spread loop instead, point by point, measured slower, as that loop cannot
-be vectorised).  :func:`stencil_weights` is the same arithmetic for one coordinate,
-unwrapped, for the tests.  Both live in this file with the weight functions they
-inline because numba's on-disk cache checks only the file of the cached function: an
-edit to a jitted function in another module would leave a stale compiled stencil.
+vectorises (all but the cosine kernel's sine and cosine): the range check and the wrap
+into [0, N) with the kernel's root, the weights, the base indices.  The root has the wrap's
+loop because a square root beside the weights' strided stores is not vectorised (one
+fused loop measured 1.3-1.9 times slower for the square-root kernels), and computing the
+weights inside the spread loop instead, point by point, measured slower as well: that
+loop cannot be vectorised.  :func:`stencil_weights` is the same arithmetic for one
+coordinate, unwrapped, for the tests.  Both live in this file with the weight functions
+they inline because numba's on-disk cache checks only the file of the cached function:
+an edit to a jitted function in another module would leave a stale compiled stencil.
 
 Adding a kernel
 ---------------
@@ -204,24 +206,24 @@ def _fill(root, weights, w, Xf, inv_h, N, wrap, lim, S, Q, W, B):
     n = Xf.shape[0]
     if W.shape[0] != w * n:
         return -1
-    bad = False
-    for i in range(n):
-        bad |= not (abs(Xf[i]) <= lim)
-    if bad:
-        return 0
     sh = 0.5 * (w % 2)                                 # the first node: floor(s - sh) - off
     off = np.int32(w // 2 - 1)
     fN = float(N)
     inv_N = 1.0 / fN if wrap else 0.0
-    # 1. s (in [0, N) grid units) and the kernel's square root
+    # 1. the range check, s (in [0, N) grid units) and the kernel's square root (into the work arrays)
+    bad = False
     for i in range(n):
-        s = Xf[i] * inv_h
+        x = Xf[i]
+        bad |= not (abs(x) <= lim)
+        s = x * inv_h
         if wrap:
             s = s - fN * np.floor(s * inv_N)
             s = s + fN if s < 0.0 else s
             s = s - fN if s >= fN else s
         S[i] = s
         Q[i] = root(s - np.floor(s - sh))
+    if bad:
+        return 0
     # 2. the weights
     for i in range(n):
         s = S[i]
@@ -295,7 +297,7 @@ class DeltaKernel:
         return out if np.ndim(r) else float(out)
 
     def stencil(self, X, inv_h, N, lim, base, wts, S, Q):
-        """:func:`stencil` with this kernel (S, Q: float64 work arrays of M d entries or more); True if all were placed."""
+        """:func:`stencil` with this kernel (S, Q: float64 work arrays of M d entries or more); True if all placed."""
         return stencil(X, inv_h, N, self.kid, lim, S, Q, base, wts) > 0
 
     def check_compiled(self):

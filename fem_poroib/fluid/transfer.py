@@ -375,7 +375,7 @@ class StencilTransfer:
     It checks the grid and the kernel once, holds the constants of the stencil pass (1/h, the
     1e12 L bound on positions, the 1/h^d of eq. 10) and the compiled loops of the grid's
     dimension, computes stencils into buffers reused from call to call (:meth:`_stencil`),
-    and knows how many points the last ``set_points`` had and whether there was one.  A
+    and knows how many points the last ``set_points`` had and whether there was one (``_ready``).  A
     subclass implements ``set_points(X, strict=True)`` (returning True if every point was
     placed), ``spread`` and ``interpolate``: :class:`Transfer` on the replicated grid,
     :class:`fem_poroib.fluid.distributed.SlabTransfer` on x-slabs.
@@ -395,6 +395,7 @@ class StencilTransfer:
         self._lim = 1e12 * grid.L
         self._scale = 1.0 / grid.h ** d
         self._spread_loop, self._interp_loop = LOOPS[d]
+        self._vector_shape = grid.vector_shape
         self._alloc(0)
         self._M = 0
         self._ready = False
@@ -403,27 +404,27 @@ class StencilTransfer:
         d, w = self.grid.dim, self.kernel.width
         self._base_buf = np.zeros((cap, d), dtype=np.int32)
         self._wts_buf = np.zeros((cap, d, w), dtype=np.float64)
-        self._work = (np.zeros(cap * d), np.zeros(cap * d))
-
-    def _positions(self, X):
-        """X as a C-contiguous float64 (M, d) array (a ParameterError if it has another shape)."""
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        d = self.grid.dim
-        if X.ndim != 2 or X.shape[1] != d:
-            raise ParameterError("X", f"must be an array of shape (M, {d})", X.shape)
-        return X
+        self._S = np.zeros(cap * d)  # the stencil pass's work arrays
+        self._Q = np.zeros(cap * d)
+        self._views = (-1, None, None)  # (M, base, wts): the buffers' first M rows, kept while M does not change
 
     def _stencil(self, X):
-        """(placed, base, wts): the stencils of the points X (M, d), views of the buffers valid until the next call.
+        """(X, placed, base, wts): the stencils of the points X (M, d), views of the buffers valid until the next call.
 
+        X is returned as a C-contiguous float64 array (a ParameterError if it is not (M, d));
         ``placed`` is False if a point is not finite or absurdly far (nothing is then written).
         """
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != self.grid.dim:
+            raise ParameterError("X", f"must be an array of shape (M, {self.grid.dim})", X.shape)
         M = X.shape[0]
-        if M > self._base_buf.shape[0]:
-            self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
-        base, wts = self._base_buf[:M], self._wts_buf[:M]
-        placed = self.kernel.stencil(X, self._inv_h, self.grid.N, self._lim, base, wts, *self._work)
-        return placed, base, wts
+        if M != self._views[0]:
+            if M > self._base_buf.shape[0]:
+                self._alloc(max(M, int(1.25 * self._base_buf.shape[0])))
+            self._views = (M, self._base_buf[:M], self._wts_buf[:M])
+        _, base, wts = self._views
+        placed = self.kernel.stencil(X, self._inv_h, self.grid.N, self._lim, base, wts, self._S, self._Q)
+        return X, placed, base, wts
 
     def _lost(self, value):
         """Forget the points (the previous ones are gone as well) and raise the ParameterError for a bad position."""
@@ -443,9 +444,10 @@ class StencilTransfer:
         """Number of Lagrangian points passed to the last ``set_points`` (this rank's, on a distributed grid)."""
         return self._M
 
-    def _check_ready(self):
-        if not self._ready:
-            raise ParameterError("X", "set_points must be called before spread/interpolate", None)
+    @staticmethod
+    def _no_points():
+        """Raise the error of a spread or interpolate before any ``set_points`` (callers test ``_ready`` inline)."""
+        raise ParameterError("X", "set_points must be called before spread/interpolate", None)
 
     @staticmethod
     def _checked_out(out, shape):
@@ -458,6 +460,8 @@ class StencilTransfer:
 
     def _forces(self, F):
         """F as a C-contiguous float64 array, checked to be one force per point of the last ``set_points``."""
+        if not self._ready:
+            self._no_points()
         F = np.ascontiguousarray(F, dtype=np.float64)
         if F.shape != (self._M, self.grid.dim):
             raise ParameterError("F", f"must have shape ({self._M}, {self.grid.dim})", F.shape)
@@ -494,8 +498,7 @@ class Transfer(StencilTransfer):
         leave the others waiting) the points contribute nothing and False is returned, for the
         run's state check to report.
         """
-        X = self._positions(X)
-        placed, base, wts = self._stencil(X)
+        X, placed, base, wts = self._stencil(X)
         if not placed:
             if strict:
                 self._lost(float(np.abs(X).max()))
@@ -506,9 +509,8 @@ class Transfer(StencilTransfer):
 
     def spread(self, F, out=None):
         """Grid force density f (d, N, .., N) from the nodal forces F (M, d) at the current points."""
-        self._check_ready()
         F = self._forces(F)
-        shape = self.grid.vector_shape
+        shape = self._vector_shape
         out = empty_grid(shape) if out is None else self._checked_out(out, shape)  # aligned: FFTW takes it as is
         self._spread_loop(F, self._base, self._wts, self._scale, out)
         if self._reduce:
@@ -517,10 +519,11 @@ class Transfer(StencilTransfer):
 
     def interpolate(self, u, out=None):
         """Values U (M, d) at the current points of the grid field u (d, N, .., N)."""
-        self._check_ready()
+        if not self._ready:
+            self._no_points()
         u = np.ascontiguousarray(u, dtype=np.float64)
-        if u.shape != self.grid.vector_shape:
-            raise ParameterError("u", f"must have shape {self.grid.vector_shape}", u.shape)
+        if u.shape != self._vector_shape:
+            raise ParameterError("u", f"must have shape {self._vector_shape}", u.shape)
         shape = (self._M, self.grid.dim)
         out = np.empty(shape) if out is None else self._checked_out(out, shape)
         self._interp_loop(u, self._base, self._wts, out)
