@@ -31,8 +31,8 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import radial
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, check_checkpoint, check_writable, final_time,
-                            printer, quiet_logging, run_main, time_step)
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_restart_arguments, check_checkpoint, check_writable,
+                            final_time, printer, quiet_logging, restarted, run_main, time_step)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS
@@ -94,7 +94,7 @@ def parse(argv):
                              "<save>.checkpoint.npz, or radial_relaxation.checkpoint.npz)")
     parser.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
                         help="simulated time between checkpoints (0: none; Ctrl-C always writes one)")
-    parser.add_argument("--restart", default=None, help="continue from this checkpoint")
+    add_restart_arguments(parser)
     parser.add_argument("--progress", type=float, default=0.0,
                         help="wall seconds between progress lines (0: none)")
     parser.add_argument("--output", default=None,
@@ -143,8 +143,7 @@ def main(argv=None):
                          checkpoint_interval=args.checkpoint_every, progress_every=args.progress, t_end=args.t_end,
                          adapt_every=args.adapt_every)
     if args.restart:
-        sim.restore(args.restart)
-        say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
+        restarted(sim, args.restart, args.force, say)
     t_setup = time.perf_counter() - t_setup
     reference = RadialExact(problem) if args.reference == "exact" else RadialFD(problem)
     net = sim.system.network
@@ -154,7 +153,8 @@ def main(argv=None):
     say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {round(args.t_end / sim.dt)} steps")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
 
-    output = ParaViewOutput(sim.system, {"network": net}, args.output, force_density=True) if args.output else None
+    output = ParaViewOutput(sim.system, {"network": net}, args.output, force_density=True,
+                            t_start=sim.t if args.restart else None) if args.output else None
     if output:
         output.write(sim.t)
     times = [t for t in REPORT_TIMES if sim.t + 1e-12 < t < args.t_end - 1e-12] + [args.t_end]
@@ -173,9 +173,9 @@ def main(argv=None):
     if sim.dt_changes:
         say("dt re-chosen as the state changed: " + ", ".join(f"t = {t:.4g}: {a:.3g} -> {b:.3g}"
                                                               for t, a, b in sim.dt_changes))
-    per_step = sim.wall / max(sim.step_count, 1)
+    per_step = sim.wall / max(sim.steps_run, 1)  # the steps this run took (not those before a restart)
     say(f"end t = {sim.t:.4g}: L2 = {history[-1][1]:.3e}, Linf = {history[-1][2]:.3e}; "
-        f"{sim.step_count} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
+        f"{sim.steps_run} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
     if args.save:
         hist = np.asarray(history)
         state = network_state(net, t=sim.t, center=radial.center(args.dim), steps=sim.step_count, wall_s=sim.wall,

@@ -17,6 +17,10 @@ The package is laid out along what changes for different reasons, lowest layer f
 * ``reference``  -- the radial reference solutions used for validation
 """
 
+from .io.files import set_up_caches
+
+set_up_caches()  # numba's cache follows FEM_POROIB_CACHE: before any module compiles or loads a cached function
+
 __version__ = "0.1.0"
 __all__ = ["errors", "compat", "io", "meshes", "structures", "forces", "fluid", "system", "stepping", "scene",
            "radial", "cli", "reference"]

@@ -1,43 +1,226 @@
-"""Output: atomic ``.npz``/JSON files of gathered network state and results.
+"""Output: atomic ``.npz``/JSON files of gathered network state and results, and the cache folder.
 
 Every file is written to a temporary name in the destination folder and renamed into
 place, so a run killed mid-write leaves either the old file or the new one, never half of
-one.  Only rank 0 writes; the arrays come already gathered (see ``Network.gather``).
+one.  A write that fails (a full disk, a file-size limit, a folder that vanished or cannot be
+written) removes its temporary file, leaves the previous version in place and raises a
+:class:`FileWriteError`: a one-line :class:`~fem_poroib.errors.ParameterError` naming the file
+(exit 2 from the command line) that is also an :class:`OSError`.  Only rank 0 writes; the
+arrays come already gathered (see ``Network.gather``).
+
+The cache folder (compiled forms, numba's compiled functions, FFTW wisdom) is
+``$FEM_POROIB_CACHE``, or ``~/.cache/fem_poroib``; if it cannot be written, a folder under the
+system's temporary folder is used instead, with one warning line (:func:`cache_dir`).
+:func:`set_up_caches`, called when the package is imported, points numba's cache there too.
 """
 
+import errno
 import json
 import os
+import resource
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cache_dir", "save_npz_atomic", "save_json_atomic", "save_bytes_atomic", "network_state"]
+from ..errors import ParameterError
+
+__all__ = ["cache_dir", "set_up_caches", "save_npz_atomic", "save_json_atomic", "save_bytes_atomic",
+           "save_figure_atomic", "network_state", "FileWriteError", "write_error", "first_error", "raise_together",
+           "room_for"]
+
+
+class FileWriteError(ParameterError, OSError):
+    """A file that could not be written: one line naming it (a :class:`ParameterError`, exit 2), and
+    still an :class:`OSError` (``errno``, ``strerror``) for code that catches those."""
+
+    def __init__(self, name, allowed, value=None, errno=None, strerror=None):
+        ParameterError.__init__(self, name, allowed, value)
+        self.errno, self.strerror = errno, strerror
+
+    __str__ = BaseException.__str__
+
+
+def write_error(path, exc, name=None):
+    """The :class:`FileWriteError` for ``exc`` (an OSError, or an errno) met while writing ``path``.
+
+    ``name``: the parameter the path came from (``output``, ``save``, ...); the message then reads
+    ``output: cannot write PATH (No space left on device)``, else ``PATH: cannot write (...)``.
+    """
+    if isinstance(exc, int):
+        code, reason = exc, os.strerror(exc)
+    else:
+        code = getattr(exc, "errno", None)
+        reason = getattr(exc, "strerror", None) or str(exc).rstrip(".") or type(exc).__name__
+    if name is None:
+        return FileWriteError(str(path), f"cannot write ({reason})", None, code, reason)
+    return FileWriteError(name, f"cannot write {path} ({reason})", None, code, reason)
+
+
+def first_error(comm, error):
+    """The first rank's error of those given (an exception, or None on a rank that succeeded), on every
+    rank (collective on ``comm`` when it has more than one rank; one small allgather)."""
+    if comm is not None and comm.size > 1:
+        error = next((e for e in comm.allgather(error) if e is not None), None)
+    return error
+
+
+def raise_together(comm, error):
+    """Raise ``error`` (an exception, or None) on every rank if any rank has one (collective, see
+    :func:`first_error`): a rank never waits in a collective while another raised."""
+    error = first_error(comm, error)
+    if error is not None:
+        raise error
+
+
+def room_for(path, nbytes):
+    """None if the file ``path`` (existing or not) can grow by ``nbytes`` bytes, else the errno that
+    a write would meet: EFBIG past the process's file-size limit, ENOSPC with less free space."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except OSError:
+        size = 0
+    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if soft != resource.RLIM_INFINITY and size + nbytes > soft:
+        return errno.EFBIG
+    try:
+        st = os.statvfs(path.parent)
+    except OSError as exc:
+        return exc.errno
+    if st.f_bavail * st.f_frsize < nbytes:
+        return errno.ENOSPC
+    return None
+
+
+# --- the cache folder ---------------------------------------------------------------------------
+
+_resolved = {}
+
+
+def _rank_zero():
+    """True unless an MPI launcher says this process is not rank 0 (no MPI import needed)."""
+    for var in ("OMPI_COMM_WORLD_RANK", "PMIX_RANK", "PMI_RANK"):
+        if var in os.environ:
+            return os.environ[var] == "0"
+    return True
+
+
+def _warn(message):
+    if _rank_zero():
+        print(f"fem_poroib: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _writable(folder):
+    """None if ``folder`` exists (or was created) and a file can be made in it, else the reason."""
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def _private_temp_folder():
+    """``<tmp>/fem_poroib-cache-<uid>``, made 0700; a fresh folder instead if that one belongs to another
+    user or others may write it (compiled code is loaded from a cache: nobody else may put files there)."""
+    folder = os.path.join(tempfile.gettempdir(), f"fem_poroib-cache-{os.getuid()}")
+    try:
+        os.mkdir(folder, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return folder  # reported by the caller's write test
+    try:
+        st = os.lstat(folder)
+        if os.path.islink(folder) or st.st_uid != os.getuid() or st.st_mode & 0o022:
+            return tempfile.mkdtemp(prefix="fem_poroib-cache-")
+    except OSError:
+        pass
+    return folder
+
+
+def _cache_base():
+    wanted = os.environ.get("FEM_POROIB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fem_poroib")
+    if wanted not in _resolved:
+        reason = _writable(wanted)
+        if reason is None:
+            _resolved[wanted] = wanted
+        else:
+            fallback = _private_temp_folder()
+            again = _writable(fallback)
+            if again is not None:
+                raise ParameterError("FEM_POROIB_CACHE", f"cache folder {wanted} cannot be written ({reason}), nor "
+                                     f"{fallback} ({again}); set FEM_POROIB_CACHE to a writable folder")
+            _warn(f"cache folder {wanted} cannot be written ({reason}); using {fallback} "
+                  "(set FEM_POROIB_CACHE to a writable folder)")
+            _resolved[wanted] = fallback
+    return _resolved[wanted]
 
 
 def cache_dir(*parts):
-    """fem_poroib's cache folder (compiled forms, FFTW wisdom): ``$FEM_POROIB_CACHE`` or ``~/.cache/fem_poroib``."""
-    base = os.environ.get("FEM_POROIB_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "fem_poroib")
-    return os.path.join(base, *parts)
+    """fem_poroib's cache folder (compiled forms, FFTW wisdom): ``$FEM_POROIB_CACHE`` or ``~/.cache/fem_poroib``;
+    a folder under the temporary folder (one warning line) if that cannot be written."""
+    return os.path.join(_cache_base(), *parts)
 
 
-def _atomic_write(path, write):
-    """Call ``write(binary_file)`` on a temporary file beside ``path``, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; outputs get the usual permissions
+def set_up_caches():
+    """Point numba's cache at ``cache_dir("numba")`` unless ``NUMBA_CACHE_DIR`` names a writable folder.
+
+    Called when the package is imported, before any module compiles or loads a cached function
+    (numba reads ``NUMBA_CACHE_DIR`` when it builds a function's cache).  If no cache folder can be
+    written at all, prints one line naming ``FEM_POROIB_CACHE`` and exits with status 2.
+    """
     try:
+        own = os.environ.get("NUMBA_CACHE_DIR")
+        if own:
+            reason = _writable(own)
+            if reason is None:
+                return
+            _warn(f"NUMBA_CACHE_DIR {own} cannot be written ({reason}); using {cache_dir('numba')}")
+        os.environ["NUMBA_CACHE_DIR"] = cache_dir("numba")
+    except ParameterError as exc:
+        print(f"{os.path.basename(sys.argv[0]) or 'fem_poroib'}: error: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # numba was imported first: let it read the variable now
+        config.reload_config()
+
+
+# --- atomic writers -------------------------------------------------------------------------------
+
+def _atomic_write(path, write, name=None, create=True):
+    """Call ``write(binary_file)`` on a temporary file beside ``path``, then rename it into place.
+
+    ``create``: make the folder if it is missing (else a vanished folder is an error).  Any OSError
+    becomes a :class:`FileWriteError` naming ``path`` (and ``name``); the temporary file is removed.
+    """
+    path = Path(path)
+    tmp = None
+    try:
+        if create:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; outputs get the usual permissions
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    except BaseException as exc:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        if isinstance(exc, FileWriteError):
+            raise
+        if isinstance(exc, OSError):
+            raise write_error(path, exc, name) from None
         raise
     return path
 
@@ -47,23 +230,23 @@ def save_npz_atomic(path, **arrays):
     return _atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
-def save_bytes_atomic(path, data):
-    """Write bytes to ``path`` atomically; returns the path."""
-    return _atomic_write(path, lambda fh: fh.write(data))
+def save_bytes_atomic(path, data, name=None, create=True):
+    """Write bytes to ``path`` atomically; returns the path (``name``, ``create``: see :func:`_atomic_write`)."""
+    return _atomic_write(path, lambda fh: fh.write(data), name, create)
 
 
-def save_json_atomic(path, data):
+def save_json_atomic(path, data, name=None):
     """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
-    return _atomic_write(path, lambda fh: fh.write((json.dumps(data, indent=2) + "\n").encode()))
+    return _atomic_write(path, lambda fh: fh.write((json.dumps(data, indent=2) + "\n").encode()), name)
 
 
-def save_figure_atomic(fig, path, dpi=110):
+def save_figure_atomic(fig, path, dpi=110, name=None):
     """Write a matplotlib figure to ``path`` (format from its suffix) atomically and close it."""
     import matplotlib.pyplot as plt
 
     fmt = Path(path).suffix.lstrip(".") or "png"
     try:
-        return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi))
+        return _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), name)
     finally:
         plt.close(fig)
 

@@ -15,12 +15,31 @@ Nothing is left half-written under a final name: the XDMF pair is written in a h
 ``.<name>.partial`` folder beside its destination and moved into place by ``close()`` (a run
 killed before then leaves only that folder); every ``.vti`` file and every update of the
 ``.pvd`` collection is written atomically.
+
+A write that fails (a full disk, a file-size limit, a folder that vanished) raises the same
+one-line :class:`~fem_poroib.io.files.FileWriteError` on every rank together, naming the file; the
+files written before are kept, and the XDMF pair being written is removed (the previous pair, if
+any, stays).  HDF5 is asked beforehand whether the data fits (free space, the file-size limit) and
+its error printing is silenced while it writes, so no diagnostics reach the terminal.
+
+A series continues over a restart: with ``t_start`` (the time the run restarts from) the
+snapshots of an earlier run in the folder at times up to ``t_start`` are kept, later ones and
+their files dropped, and this run's snapshots appended (the XDMF pair's kept snapshots are
+copied into the new pair when it is closed).  Without it, a run replaces the series: the earlier
+run's files are removed once this run's first snapshot is written.  Either way a snapshot at time
+t replaces those of the series at t or after.
 """
 
+import atexit
 import base64
+import copy
+import ctypes
 import os
+import re
 import shutil
+import sys
 import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -30,56 +49,311 @@ from dolfinx.io import XDMFFile
 
 from ..errors import ParameterError
 from ..structures import Curve, Network
-from .files import save_bytes_atomic
+from .files import FileWriteError, first_error, raise_together, room_for, save_bytes_atomic, write_error
 
 __all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
 
+_TIME_TOL = 1e-9        # relative: snapshots this close in time are the same snapshot
+_MARGIN = 1 << 16       # bytes a write needs beyond its data: HDF5's metadata, the .xdmf text
+_XI = "http://www.w3.org/2001/XInclude"
+_MESH_XPOINTER = "xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]/*[self::Topology or self::Geometry])"
+
+
+def _at_or_after(t, t0):
+    return t >= t0 - _TIME_TOL * max(1.0, abs(t0))
+
+
+def _at_or_before(t, t0):
+    return t <= t0 + _TIME_TOL * max(1.0, abs(t0))
+
+
+# --- HDF5 ---------------------------------------------------------------------------------------
+
+_hdf5 = None
+
+
+def _hdf5_libraries():
+    """The HDF5 C libraries loaded in this process (dolfinx's), for their error-printing switch."""
+    global _hdf5
+    if _hdf5 is None:
+        _hdf5 = []
+        try:
+            with open("/proc/self/maps") as fh:
+                paths = sorted({line.split()[-1] for line in fh if "libhdf5" in line and ".so" in line})
+        except OSError:  # not Linux: HDF5 prints its diagnostics
+            paths = []
+        for path in paths:
+            if re.search(r"_(hl|cpp|fortran)", os.path.basename(path)):
+                continue
+            try:
+                lib = ctypes.CDLL(path)
+                lib.H5Eget_auto2.argtypes = [ctypes.c_int64, ctypes.POINTER(ctypes.c_void_p),
+                                             ctypes.POINTER(ctypes.c_void_p)]
+                lib.H5Eset_auto2.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
+            except (OSError, AttributeError):
+                continue
+            _hdf5.append(lib)
+    return _hdf5
+
+
+@contextmanager
+def _hdf5_quiet():
+    """HDF5's automatic printing of its error stack off (``H5Eset_auto2(H5E_DEFAULT, NULL, NULL)``), then
+    back as it was: a failed write becomes one Python exception, not pages of HDF5-DIAG lines."""
+    saved = []
+    for lib in _hdf5_libraries():
+        func, data = ctypes.c_void_p(), ctypes.c_void_p()
+        if lib.H5Eget_auto2(0, ctypes.byref(func), ctypes.byref(data)) >= 0 and lib.H5Eset_auto2(0, None, None) >= 0:
+            saved.append((lib, func, data))
+    try:
+        yield
+    finally:
+        for lib, func, data in saved:
+            lib.H5Eset_auto2(0, func, data)
+
+
+def _write_xml(root, path):
+    ET.indent(root, space="  ")
+    text = ('<?xml version="1.0"?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
+            + ET.tostring(root, encoding="unicode") + "\n")
+    save_bytes_atomic(path, text.encode(), "output", create=False)
+
+
+def _check_continuable(xdmf):
+    """Refuse, before the run, an earlier XDMF pair that cannot be continued (unreadable, its .h5 missing)."""
+    import h5py
+
+    try:
+        ET.parse(xdmf)
+        with h5py.File(xdmf.with_suffix(".h5"), "r"):
+            pass
+    except (OSError, ET.ParseError) as exc:
+        raise ParameterError("output", f"cannot continue the series in {xdmf} ({exc}); move it away or write to "
+                             "another folder") from None
+
+
+def _mesh_refs(parts):
+    return [(p.tag, sorted(p.attrib.items()), [(i.text or "").strip() for i in p.iter("DataItem")]) for p in parts]
+
+
+def _continue_series(old_xdmf, new_xdmf, t_start, t_first):
+    """Put the snapshots of the pair ``old_xdmf`` (+ .h5) at times <= t_start and < t_first in front of
+    those of the new pair, copying their data into the new .h5 (rank 0, both files closed).
+
+    Each kept snapshot names its own mesh (the earlier run's: its node order may differ from this
+    run's, e.g. on another number of ranks); datasets equal to the new file's are shared.
+    """
+    import h5py
+
+    ET.register_namespace("xi", _XI)
+    old_domain = ET.parse(old_xdmf).getroot().find("Domain")
+    tree = ET.parse(new_xdmf)
+    new_domain = tree.getroot().find("Domain")
+    old_mesh = next(g for g in old_domain.findall("Grid") if g.get("GridType") == "Uniform")
+    mesh_parts = [e for e in old_mesh if e.tag in ("Topology", "Geometry")]
+    new_mesh = next(g for g in new_domain.findall("Grid") if g.get("GridType") == "Uniform")
+    new_mesh_parts = [e for e in new_mesh if e.tag in ("Topology", "Geometry")]
+    new_h5_name = new_xdmf.with_suffix(".h5").name
+    copied, sources = {}, {}
+    with h5py.File(new_xdmf.with_suffix(".h5"), "a") as new_h5:
+        def relocate(text):
+            fname, path = text.strip().split(":", 1)
+            if (fname, path) not in copied:
+                if fname not in sources:
+                    sources[fname] = h5py.File(old_xdmf.parent / fname, "r")
+                src = sources[fname][path]
+                target, k = path, 0
+                while target in new_h5 and not (new_h5[target].shape == src.shape
+                                                 and np.array_equal(new_h5[target][()], src[()])):
+                    target, k = f"/Continued{k}{path}", k + 1
+                if target not in new_h5:
+                    parent, leaf = target.rsplit("/", 1)
+                    sources[fname].copy(src, new_h5.require_group(parent or "/"), name=leaf)
+                copied[(fname, path)] = f"{new_h5_name}:{target}"
+            return copied[(fname, path)]
+
+        try:
+            for collection in old_domain.findall("Grid"):
+                if collection.get("CollectionType") != "Temporal":
+                    continue
+                kept = []
+                for grid in collection.findall("Grid"):
+                    t = float(grid.find("Time").get("Value"))
+                    if not (_at_or_before(t, t_start) and not _at_or_after(t, t_first)):
+                        continue
+                    grid = copy.deepcopy(grid)
+                    for i, child in enumerate(list(grid)):
+                        if child.tag == f"{{{_XI}}}include":  # the earlier file's mesh, written out here
+                            grid.remove(child)
+                            for j, part in enumerate(mesh_parts):
+                                grid.insert(i + j, copy.deepcopy(part))
+                    for item in grid.iter("DataItem"):
+                        if item.get("Format") == "HDF":
+                            item.text = relocate(item.text)
+                    parts = [e for e in grid if e.tag in ("Topology", "Geometry")]
+                    if _mesh_refs(parts) == _mesh_refs(new_mesh_parts):  # the same mesh: point at it again
+                        position = list(grid).index(parts[0])
+                        for part in parts:
+                            grid.remove(part)
+                        grid.insert(position, ET.Element(f"{{{_XI}}}include", {"xpointer": _MESH_XPOINTER}))
+                    kept.append(grid)
+                target = next((g for g in new_domain.findall("Grid") if g.get("Name") == collection.get("Name")
+                               and g.get("CollectionType") == "Temporal"), None)
+                if target is None:
+                    target = ET.SubElement(new_domain, "Grid", dict(collection.attrib))
+                for i, grid in enumerate(kept):
+                    target.insert(i, grid)
+        finally:
+            for fh in sources.values():
+                fh.close()
+    _write_xml(tree.getroot(), new_xdmf)
+
+
+_abandoned = []
+
+
+def _keep_forever(xdmf_file):
+    """An XDMF file whose HDF5 close failed (e.g. past a file-size limit) is left in a state in which its
+    destructor aborts the process and HDF5's clean-up at MPI_Finalize crashes: never destroy it, and end
+    the process (status 2, that of the FileWriteError being raised) before that clean-up runs."""
+    _abandoned.append(xdmf_file)
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(xdmf_file))
+    if len(_abandoned) == 1:
+        atexit.register(_exit_before_hdf5_cleanup)  # after mpi4py's: runs before MPI_Finalize
+
+
+def _exit_before_hdf5_cleanup():
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(2)
+
 
 class NetworkXDMF:
-    """Network displacement and force density over time, as ``<folder>/<name>.xdmf`` (+ ``.h5``)."""
+    """Network displacement and force density over time, as ``<folder>/<name>.xdmf`` (+ ``.h5``).
 
-    def __init__(self, network, folder, name="network", system=None):
+    ``t_start``: continue the pair already in ``folder`` from this time (see the module's notes).
+    """
+
+    def __init__(self, network, folder, name="network", system=None, t_start=None):
         self.network = network
         self.system = system
         self.folder = Path(folder)
         self.name = name
+        self.t_start = t_start
+        self.times = []
         comm = network.comm
         self._partial = self.folder / f".{name}.partial"
+        self._final = self.folder / f"{name}.xdmf"
+        self._file = None
+        self._continues = False
         error = None
         if comm.rank == 0:
             try:
+                if t_start is not None and self._final.exists():
+                    _check_continuable(self._final)
+                    self._continues = True
                 shutil.rmtree(self._partial, ignore_errors=True)
                 self._partial.mkdir(parents=True)
+            except ParameterError as exc:
+                error = exc
             except OSError as exc:
-                error = ParameterError("output", f"cannot write there ({exc.strerror or exc})", str(self.folder))
-        error = comm.bcast(error, root=0)  # every rank raises, none waits for the others
+                error = write_error(self._final, exc, "output")
+        self._continues, error = comm.bcast((self._continues, error), root=0)  # every rank raises, none waits
         if error is not None:
             raise error
-        self._file = XDMFFile(comm, str(self._partial / f"{name}.xdmf"), "w")
-        self._file.write_mesh(network.mesh)
-        self._density = fem.Function(network.V, name="force_density")
         d = network.dim
+        self._nbytes = network.n_global * 3 * 8  # one vector field (XDMF pads 2-D vectors to 3)
+        cells = network.mesh.topology.index_map(network.mesh.topology.dim).size_global
+        self._guarded(self._open, 2 * 8 * (network.n_global * d + cells * (d + 1)))  # geometry and topology
+        self._density = fem.Function(network.V, name="force_density")
         self._density_owned = self._density.x.array[: network.n_owned * d].reshape(-1, d)
 
+    def _open(self):
+        self._file = XDMFFile(self.network.comm, str(self._partial / f"{self.name}.xdmf"), "w")
+        self._file.write_mesh(self.network.mesh)
+
+    def _guarded(self, action, nbytes):
+        """Run the collective HDF5 ``action`` if every rank sees room for ``nbytes`` more; any failure on any
+        rank removes the pair being written and raises the same error on every rank."""
+        comm = self.network.comm
+        h5 = self._partial / f"{self.name}.h5"
+        code = room_for(h5, nbytes + _MARGIN)
+        error = first_error(comm, None if code is None else write_error(self._final.with_suffix(".h5"), code, "output"))
+        if error is None:
+            with _hdf5_quiet():
+                try:
+                    action()
+                except (RuntimeError, OSError) as exc:
+                    code = room_for(h5, nbytes + _MARGIN)
+                    error = write_error(self._final.with_suffix(".h5"), exc if code is None else code, "output")
+            error = first_error(comm, error)
+        if error is not None:
+            self._abandon()
+            raise error
+
+    def _abandon(self):
+        """Close the half-written pair (collective) and remove it; the previous pair stays."""
+        fh, self._file = self._file, None
+        if fh is not None:
+            with _hdf5_quiet():
+                try:
+                    fh.close()
+                except RuntimeError:
+                    _keep_forever(fh)
+        comm = self.network.comm
+        comm.barrier()
+        if comm.rank == 0:
+            shutil.rmtree(self._partial, ignore_errors=True)
+
     def write(self, t):
+        """One snapshot at time t (collective)."""
+        if self._file is None:
+            raise ParameterError("output", f"{self._final} is closed; no more snapshots can be written")
         net = self.network
-        self._file.write_function(net.q, t)
+        functions = [net.q]
         if self.system is not None:
             F = self.system.forces_on(self.network)
             np.divide(F, net.dA[:, None], out=self._density_owned)
             self._density.x.scatter_forward()
-            self._file.write_function(self._density, t)
+            functions.append(self._density)
+
+        def action():
+            for f in functions:
+                self._file.write_function(f, t)
+
+        self._guarded(action, 2 * len(functions) * self._nbytes)
+        self.times.append(float(t))
 
     def close(self):
-        self._file.close()
+        """Finish the pair and move it into place (after adding the kept snapshots of an earlier run); its path."""
+        if self._file is None:
+            return self._final
         comm = self.network.comm
-        comm.barrier()
+
+        def action():
+            self._file.close()
+            self._file = None
+
+        self._guarded(action, 0)
+        error = None
         if comm.rank == 0:
-            for suffix in (".h5", ".xdmf"):  # the data first, then the file that points at it
-                os.replace(self._partial / f"{self.name}{suffix}", self.folder / f"{self.name}{suffix}")
+            new = self._partial / f"{self.name}.xdmf"
+            try:
+                ET.parse(new)  # complete before it replaces anything
+                if self._continues and self.times:
+                    _continue_series(self._final, new, self.t_start, self.times[0])
+                for suffix in (".h5", ".xdmf"):  # the data first, then the file that points at it
+                    os.replace(new.with_suffix(suffix), self._final.with_suffix(suffix))
+            except FileWriteError as exc:
+                error = exc
+            except (OSError, ET.ParseError, KeyError, ValueError, AttributeError, StopIteration) as exc:
+                error = write_error(self._final, exc, "output")
             shutil.rmtree(self._partial, ignore_errors=True)
-        comm.barrier()
-        return self.folder / f"{self.name}.xdmf"
+        raise_together(comm, error)
+        return self._final
 
 
 def _b64(array):
@@ -89,24 +363,104 @@ def _b64(array):
 
 
 class _Collection:
-    """Numbered snapshot files ``<folder>/<name>_NNNN.<ext>`` listed in ``<name>.pvd`` (rank 0 writes)."""
+    """Numbered snapshot files ``<folder>/<name>_NNNN.<ext>`` listed in ``<name>.pvd`` (rank 0 writes).
 
-    def __init__(self, folder, name, ext, comm=None):
+    Every rank keeps the list of (time, file) entries; ``write`` is collective when a communicator is
+    given, and a failed write raises on every rank.  ``t_start``: continue the series in ``folder``.
+    """
+
+    def __init__(self, folder, name, ext, comm=None, t_start=None):
         self.folder = Path(folder)
         self.name = name
         self.ext = ext
+        self.comm = comm
         self.rank = 0 if comm is None else comm.rank
-        self.entries = []
+        self._pattern = re.compile(re.escape(name) + r"_(\d{4,})(?:_p\d{4,})?\.(?:vti|pvti|vtp)")
+        self._written = {}  # index -> the files this run wrote for it
+        self._tidy = True  # the folder may hold an earlier run's snapshots: look at the first write
+        entries, error = [], None
+        if self.rank == 0:
+            try:
+                entries = self._previous(t_start)
+            except ParameterError as exc:
+                error = exc
+        if comm is not None and comm.size > 1:
+            entries, error = comm.bcast((entries, error), root=0)
+        if error is not None:
+            raise error
+        self.entries = entries
 
-    def _add(self, t, xml):
-        fname = f"{self.name}_{len(self.entries):04d}.{self.ext}"
-        save_bytes_atomic(self.folder / fname, xml.encode())
-        self.entries.append((float(t), fname))
-        items = "\n".join(f'<DataSet timestep="{tt!r}" part="0" file={quoteattr(f)}/>' for tt, f in self.entries)
+    def _previous(self, t_start):
+        """The entries of the series already in the folder at times <= t_start (none without t_start)."""
+        pvd = self.folder / f"{self.name}.pvd"
+        if t_start is None or not pvd.exists():
+            return []
+        try:
+            entries = [(float(d.get("timestep")), d.get("file")) for d in ET.parse(pvd).getroot().iter("DataSet")]
+        except (OSError, ET.ParseError, TypeError, ValueError) as exc:
+            raise ParameterError("output", f"cannot continue the series in {pvd} ({exc}); move it away or write to "
+                                 "another folder") from None
+        return [(t, f) for t, f in entries if _at_or_before(t, t_start) and f]
+
+    def _fname(self, index):
+        return f"{self.name}_{index:04d}.{self.ext}"
+
+    def _begin(self, t):
+        """Drop the entries at time t or after (a restart writes the state it starts from again); the new index."""
+        keep = [e for e in self.entries if not _at_or_after(e[0], t)]
+        if len(keep) != len(self.entries):
+            self._tidy = True
+        self.entries = keep
+        return len(keep)
+
+    def _add(self, t, index, xml, pieces=()):
+        """Rank 0: write snapshot ``index`` and the collection listing it; remove files no entry names."""
+        fname = self._fname(index)
+        save_bytes_atomic(self.folder / fname, xml.encode(), "output", create=False)
+        entries = self.entries + [(float(t), fname)]
+        items = "\n".join(f'<DataSet timestep="{tt!r}" part="0" file={quoteattr(f)}/>' for tt, f in entries)
         pvd = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n'
                f"{items}\n</Collection>\n</VTKFile>\n")
-        save_bytes_atomic(self.folder / f"{self.name}.pvd", pvd.encode())
+        save_bytes_atomic(self.folder / f"{self.name}.pvd", pvd.encode(), "output", create=False)
+        self.entries = entries
+        self._written[index] = {fname, *pieces}
+        if self._tidy:
+            self._tidy = False
+            self._remove_stale()
         return self.folder / fname
+
+    def _remove_stale(self):
+        """Remove the snapshots of this series that the collection no longer lists (an earlier, longer run's;
+        those after a restart time; pieces of more ranks), once the collection without them is written."""
+        listed = {int(self._pattern.fullmatch(f).group(1)) for _, f in self.entries if self._pattern.fullmatch(f)}
+        for path in self.folder.iterdir():
+            m = self._pattern.fullmatch(path.name)
+            if m is None:
+                continue
+            index = int(m.group(1))
+            if index not in listed or (index in self._written and path.name not in self._written[index]):
+                try:
+                    path.unlink()
+                except OSError:
+                    pass
+
+    def _end(self, t, index, error):
+        """After a snapshot: raise rank 0's (or any rank's) error everywhere; the other ranks record the entry."""
+        raise_together(self.comm, error)
+        if self.rank != 0:
+            self.entries.append((float(t), self._fname(index)))
+
+    def _write_root(self, t, make_xml):
+        """One snapshot written by rank 0 (collective with a communicator)."""
+        index = self._begin(t)
+        path = error = None
+        if self.rank == 0:
+            try:
+                path = self._add(t, index, make_xml())
+            except FileWriteError as exc:
+                error = exc
+        self._end(t, index, error)
+        return path
 
 
 class GridVTK(_Collection):
@@ -119,10 +473,9 @@ class GridVTK(_Collection):
     then points at the ``.pvti`` files.  No rank ever holds more than its slab.
     """
 
-    def __init__(self, grid, folder, name="fluid", comm=None, local_slice=None):
-        super().__init__(folder, name, "vti", comm)
+    def __init__(self, grid, folder, name="fluid", comm=None, local_slice=None, t_start=None):
+        super().__init__(folder, name, "vti", comm, t_start)
         self.grid = grid
-        self.comm = comm
         self.lo, self.hi = 0, grid.N
         if local_slice is not None:
             self.lo, self.hi = int(local_slice[0].start), int(local_slice[0].stop)
@@ -166,9 +519,7 @@ class GridVTK(_Collection):
         """Write one snapshot (collective with a distributed grid: u, p are then this rank's slabs)."""
         fields = {"velocity": u} if p is None else {"velocity": u, "pressure": p}
         if not self.pieces:
-            if self.rank != 0:
-                return None
-            return self._add(t, self._image(fields, (0, self.grid.N - 1)))
+            return self._write_root(t, lambda: self._image(fields, (0, self.grid.N - 1)))
         return self._write_pieces(t, fields)
 
     def _write_pieces(self, t, fields):
@@ -184,12 +535,18 @@ class GridVTK(_Collection):
             axis = 1 if a.ndim == self.grid.dim + 1 else 0
             extended[name] = np.concatenate([a, after], axis=axis) if self.hi < N else a
         stop = self.hi if self.hi < N else N - 1
-        index = len(self.entries)
+        index = self._begin(t)
         piece = f"{self.name}_{index:04d}_p{comm.rank:04d}.vti"
-        save_bytes_atomic(self.folder / piece, self._image(extended, (self.lo, stop)).encode())
+        error = None
+        try:
+            save_bytes_atomic(self.folder / piece, self._image(extended, (self.lo, stop)).encode(), "output",
+                              create=False)
+        except FileWriteError as exc:
+            error = exc
+        raise_together(comm, error)
         extents = comm.gather((self.lo, stop, piece), root=0)
         if self.rank != 0:
-            self.entries.append((float(t), None))
+            self._end(t, index, None)
             return None
         point = "".join(f'<PDataArray type="Float64" Name="{name}"'
                         + (' NumberOfComponents="3"' if a.ndim == self.grid.dim + 1 else "") + "/>\n"
@@ -200,7 +557,13 @@ class GridVTK(_Collection):
                f'<PImageData WholeExtent="{self._extent((0, N - 1))}" GhostLevel="0" Origin="0 0 0" '
                f'Spacing="{self._spacing()}">\n<PPointData Vectors="velocity">\n{point}</PPointData>\n'
                f"{listing}</PImageData>\n</VTKFile>\n")
-        return self._add(t, xml)
+        path = error = None
+        try:
+            path = self._add(t, index, xml, pieces=[f for _, _, f in extents])
+        except FileWriteError as exc:
+            error = exc
+        self._end(t, index, error)
+        return path
 
 
 class CurveVTK(_Collection):
@@ -211,14 +574,16 @@ class CurveVTK(_Collection):
     a bleb can be coloured in ParaView.
     """
 
-    def __init__(self, curve, folder, name, comm=None):
-        super().__init__(folder, name, "vtp", comm)
+    def __init__(self, curve, folder, name, comm=None, t_start=None):
+        super().__init__(folder, name, "vtp", comm, t_start)
         self.curve = curve
         self._seg0 = np.linalg.norm(np.roll(curve.s, -1, axis=0) - curve.s, axis=1)
 
     def write(self, t):
-        if self.rank != 0:
-            return None
+        """One snapshot (collective with a communicator; rank 0 writes)."""
+        return self._write_root(t, self._polyline)
+
+    def _polyline(self):
         X = np.asarray(self.curve.X, dtype=np.float64)
         n = len(X)
         pts = np.hstack([X, np.zeros((n, 3 - X.shape[1]))])
@@ -235,7 +600,7 @@ class CurveVTK(_Collection):
                f'<Lines><DataArray type="Int64" Name="connectivity" format="binary">{_b64(conn)}</DataArray>\n'
                f'<DataArray type="Int64" Name="offsets" format="binary">{_b64(np.array([n + 1], np.int64))}'
                "</DataArray></Lines>\n</Piece>\n</PolyData>\n</VTKFile>\n")
-        return self._add(t, xml)
+        return xml
 
 
 class ParaViewOutput:
@@ -245,24 +610,32 @@ class ParaViewOutput:
 
     With ``force_density`` the networks' files also hold their force density F = F̃/dA.  ``write``
     is collective; ``close`` moves the networks' files into place and returns their paths.
+    ``t_start``: the time a restarted run starts from, to continue the series already in ``folder``
+    (without it, this run's series replaces them).
     """
 
-    def __init__(self, system, structures, folder, force_density=False):
+    def __init__(self, system, structures, folder, force_density=False, t_start=None):
         comm = system.comm
         fluid = system.fluid
         self.system = system
-        self.networks = [NetworkXDMF(s, folder, name, system=system if force_density else None)
+        self.networks = [NetworkXDMF(s, folder, name, system=system if force_density else None, t_start=t_start)
                          for name, s in structures.items() if isinstance(s, Network)]
-        self.curves = [CurveVTK(s, folder, name, comm) for name, s in structures.items() if isinstance(s, Curve)]
-        self.fluid = None if fluid is None else GridVTK(fluid.grid, folder, "fluid", comm, fluid.local_slice)
+        self.curves = [CurveVTK(s, folder, name, comm, t_start) for name, s in structures.items()
+                       if isinstance(s, Curve)]
+        self.fluid = None if fluid is None else GridVTK(fluid.grid, folder, "fluid", comm, fluid.local_slice, t_start)
 
     def write(self, t, fields=None):
         """One snapshot at time t; ``fields``: the grid's (u, p) if already computed, else they are solved for."""
-        for w in self.networks + self.curves:
-            w.write(t)
-        if self.fluid is not None:
-            u, p = self.system.pressure() if fields is None else fields
-            self.fluid.write(t, u, p)
+        try:
+            for w in self.networks + self.curves:
+                w.write(t)
+            if self.fluid is not None:
+                u, p = self.system.pressure() if fields is None else fields
+                self.fluid.write(t, u, p)
+        except FileWriteError:  # raised on every rank together: no network pair is left half-written
+            for w in self.networks:
+                w._abandon()
+            raise
 
     def close(self):
         return [w.close() for w in self.networks]
