@@ -19,6 +19,8 @@ import os
 import signal
 import sys
 import tempfile
+import time
+import traceback
 from pathlib import Path
 
 from mpi4py import MPI
@@ -113,22 +115,52 @@ def _quiet_broken_pipe():
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
 
+EXIT_WAIT = 5.0  # seconds a failing rank waits for the others to fail with it before it aborts the job
+
+
 def run_main(main, argv=None, prog=None):
-    """Call ``main(argv)``, turning bad input into exit 2 and instability into exit 3, without traceback."""
+    """Call ``main(argv)``, turning bad input into exit 2 and instability into exit 3, without traceback.
+
+    Under MPI the ranks agree on failure, on a communicator of its own: when every rank fails
+    (bad input, a collective error), rank 0 prints the one line and all exit with its status.
+    A rank that fails alone (the others are still computing, or wait in a collective it will
+    never reach) waits :data:`EXIT_WAIT` seconds for them, then prints its line with its rank
+    and aborts the whole job (``MPI_Abort``): a fault never leaves a job spinning.
+    """
     prog = prog or os.path.basename(sys.argv[0])
     _quiet_broken_pipe()
+    world = MPI.COMM_WORLD
+    exits = world.Dup() if world.size > 1 else None  # collective, at the start: the exit agreement's channel
+    message = None
     try:
         code = main(argv)
     except ParameterError as exc:
-        _say(f"{prog}: error: {exc}")
-        sys.exit(2)
+        code, message = 2, f"{prog}: error: {exc}"
     except InstabilityError as exc:
-        _say(f"{prog}: error: {exc}")
-        sys.exit(3)
+        code, message = 3, f"{prog}: error: {exc}"
     except Interrupted as exc:
-        _say(f"{prog}: {exc}")
-        sys.exit(exc.status)
+        code, message = exc.status, f"{prog}: {exc}"
+    except Exception:  # a bug: its traceback, then the same agreement (no rank is left waiting)
+        traceback.print_exc()
+        code = 1
+    if code and exits is not None and not _every_rank_fails(exits):
+        print(f"{prog}: error on rank {world.rank} only, aborting the job: {message or 'see the traceback above'}",
+              file=sys.stderr, flush=True)
+        world.Abort(code)
+    if message:
+        _say(message)
     sys.exit(code or 0)
+
+
+def _every_rank_fails(comm, wait=None):
+    """True if every rank of ``comm`` calls this within ``wait`` seconds (a non-blocking barrier)."""
+    request = comm.Ibarrier()
+    deadline = time.monotonic() + (EXIT_WAIT if wait is None else wait)
+    while not request.Test():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 # --- what the demos share -------------------------------------------------------------------
@@ -250,6 +282,19 @@ def scene_simulation(built, dt, **options):
     return Simulation(built.system, dt=dt, **options, **built.scene.time.stepping())
 
 
+def add_restart_arguments(parser):
+    parser.add_argument("--restart", default=None, help="continue from this checkpoint")
+    parser.add_argument("--force", action="store_true",
+                        help="restart even from a checkpoint of another configuration (what differs is printed)")
+
+
+def restarted(sim, path, force, say):
+    """Restore ``sim`` from ``path`` and say so (and, with ``force``, what differed)."""
+    for line in sim.restore(path, force=force):
+        say(f"warning: restarting despite a difference: {line}")
+    say(f"restarted from {path} at step {sim.step_count} (t = {sim.t:.6g}, dt = {sim.dt:.3g})")
+
+
 def check_checkpoint(path, comm=None):
     """Refuse, before a run starts, a checkpoint name of neither layout or a place that cannot be written."""
     from .io.checkpoint import per_rank
@@ -347,14 +392,13 @@ def _run(args):
                            progress_every=args.progress, t_end=t_end,
                            failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz")
     if args.restart:
-        sim.restore(args.restart)
-        say(f"restarted from {args.restart} at step {sim.step_count} (t = {sim.t:.6g})")
-    say(f"dt = {sim.dt:.3g}, {round((t_end - sim.t) / sim.dt)} steps to t = {t_end:g}")
+        restarted(sim, args.restart, args.force, say)
+    say(f"dt = {sim.dt:.3g}, {math.ceil((t_end - sim.t) / sim.dt - 1e-9)} steps to t = {t_end:g}")
     with sim.interruptible():
         sim.advance_to(t_end)
     sim.checkpoint(checkpoint)
-    say(f"done: t = {sim.t:.6g}, {sim.step_count} steps, {sim.wall:.2f} s in the stepping loop "
-        f"({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); ms per step: {phases(sim)}; "
+    say(f"done: t = {sim.t:.6g}, step {sim.step_count}; this run {sim.steps_run} steps, {sim.wall:.2f} s in the "
+        f"stepping loop ({sim.steps_run / max(sim.wall, 1e-9):.0f} steps/s); ms per step: {phases(sim)}; "
         f"final state in {checkpoint}")
     return 0
 
@@ -387,7 +431,7 @@ def main(argv=None):
     run.add_argument("--checkpoint", default=None, help="checkpoint file (default: SCENE.checkpoint.npz)")
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
                      help="simulated time between checkpoints (0: only at the end and on Ctrl-C)")
-    run.add_argument("--restart", default=None, help="continue from this checkpoint")
+    add_restart_arguments(run)
     run.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_set_argument(run)
     args = parser.parse_args(argv)

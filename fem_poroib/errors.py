@@ -7,9 +7,11 @@ that went unstable (exit status 3); :class:`Interrupted` by a run stopped by
 SIGINT or SIGTERM after writing its checkpoint (exit status 130 or 143).
 """
 
-__all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer"]
+__all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer", "collectively"]
 
+import contextlib
 import numbers
+import pickle
 
 import numpy as np
 
@@ -60,3 +62,37 @@ def is_real(v):
 def is_integer(v):
     """An integer (not a bool)."""
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+@contextlib.contextmanager
+def collectively(comm, name):
+    """Run the block on every rank of ``comm``; if it raised on any rank, raise on every rank.
+
+    Every rank ends the block at one small collective (an allgather of what went wrong), so a
+    failure on one rank only (a truncated file it alone reads, a node count it alone checks)
+    becomes the same one-line error everywhere instead of leaving the other ranks waiting in the
+    next collective.  The first failing rank's error is raised (the other ranks' copies say which
+    rank): ours as they are, any other exception as a :class:`ParameterError` naming ``name``.
+    The block must not itself call collectives (a rank that failed before one would leave the
+    others waiting in it).
+    """
+    error = None
+    try:
+        yield
+    except (ParameterError, InstabilityError, Interrupted) as exc:
+        error = exc
+    except Exception as exc:  # noqa: BLE001  (whatever failed in the block is reported, on every rank)
+        error = ParameterError(name, f"{type(exc).__name__}: {exc}")
+    if comm is not None and comm.size > 1:
+        try:
+            pickle.dumps(error)
+        except Exception:  # noqa: BLE001  (an unpicklable error travels as its text)
+            error = ParameterError(name, str(error))
+        errors = comm.allgather(error)
+        bad = [r for r, e in enumerate(errors) if e is not None]
+        if bad:
+            error = errors[bad[0]]
+            if bad[0] != comm.rank and isinstance(error, ParameterError):
+                error = ParameterError(error.name, f"{error.allowed} (on rank {bad[0]})", error.value)
+    if error is not None:
+        raise error

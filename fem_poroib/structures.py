@@ -169,6 +169,8 @@ class Network:
         """Set the displacement from gathered arrays (input-ordered, any partition; collective).
 
         With ``whole=False`` the arrays need only hold this rank's nodes (a :meth:`rank_state`).
+        Sets the owned nodes only (no communication, so that a failed check on one rank can be
+        agreed on before any collective): the caller updates the ghosts (:meth:`sync`).
         """
         ids, s_all, q_all = data["ids"], data["s"], data["q"]
         at = np.searchsorted(ids, self.global_ids)
@@ -178,7 +180,6 @@ class Network:
                 or not np.array_equal(s_all[at], self.s)):
             raise ParameterError("restart", f"the checkpoint's {name} is another network (nodes or coordinates differ)")
         self.q_owned[:] = q_all[at]
-        self.update_ghosts()
 
     def state_check(self):
         """None if the state is usable, else what is wrong (collective)."""

@@ -67,6 +67,9 @@ class ForceTerm(Protocol):
     def compute(self) -> Union[np.ndarray, Mapping]:
         ...
 
+    def fingerprint(self) -> dict:
+        """The parameters that fix the force's meaning (compared when a run restarts from a checkpoint)."""
+
 
 class ExactPart(Protocol):
     """A part of the scene updated exactly over each step, given the bodies' motion (the adhesion
@@ -327,6 +330,26 @@ class ImmersedSystem:
     def named_parts(self):
         """(name, structure or exact part) of everything that carries state, bodies first."""
         return [(b.name, b.structure) for b in self.bodies] + [(e.name, e) for e in self.exact]
+
+    def fingerprint(self):
+        """What determines the meaning of this system's state, {key: text}: the structures (kind,
+        points, drag), every force term's parameters, the fluid's grid, viscosity and kernel.  A
+        checkpoint carries it and a restart compares it (the grid's layout and the rank count may
+        change)."""
+        f = {}
+        for b in self.bodies:
+            s = b.structure
+            f[f"{b.name}"] = f"{type(s).__name__} of {s.comm.allreduce(s.n_owned) if s.distributed else s.n_owned} " \
+                f"points, drag {b.drag}"
+        for k, term in enumerate(self.forces):
+            on = term.acts_on.name if term.acts_on is not None else f"#{k}"
+            for key, value in term.fingerprint().items():
+                f[f"{type(term).__name__} on {on}: {key}"] = str(value)
+        if self.fluid is not None:
+            g = self.fluid.grid
+            f["fluid"] = f"{g.N}^{g.dim} grid, L = {g.L!r}, mu = {self.fluid.stokes.mu!r}, " \
+                f"kernel {self.fluid.transfer.kernel.name}"
+        return f
 
     # --- timers ---------------------------------------------------------------------------
     @contextlib.contextmanager

@@ -131,3 +131,123 @@ def test_end_time_between_steps_is_reached_exactly(tmp_path):
     assert out.returncode == 0, out.stderr
     saved = np.load(save)
     assert abs(float(saved["t"]) - 0.001) < 1e-15 and int(saved["steps"]) == 4
+
+
+# --- checkpoints: damaged, of another run, of another configuration -------------------------------
+def radial(*args, nproc=1, timeout=300):
+    cmd = [sys.executable, str(DEMO), "--N", "32", *args]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ENV)
+
+
+def one_line_error(out, code, *phrases):
+    lines = [l for l in out.stderr.splitlines() if "error" in l]
+    assert out.returncode == code, out.stderr[-2000:]
+    assert "Traceback" not in out.stderr and lines, out.stderr[-2000:]
+    assert all(p in lines[0] for p in phrases), lines[0]
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """A gathered and a per-rank (2 ranks) checkpoint of the radial demo at t = 0.004."""
+    folder = tmp_path_factory.mktemp("ck")
+    assert radial("--t-end", "0.004", "--checkpoint", str(folder / "c.npz"), "--checkpoint-every", "0.004"
+                  ).returncode == 0
+    assert radial("--t-end", "0.004", "--checkpoint", str(folder / "c.ckpt"), "--checkpoint-every", "0.004",
+                  nproc=2).returncode == 0
+    return folder
+
+
+def damaged_copy(src, dst, how):
+    data = bytearray(Path(src).read_bytes())
+    if how == "truncated":
+        data = data[: len(data) // 2]
+    else:  # one bit flipped in the middle of the file
+        data[len(data) // 2] ^= 0x10
+    Path(dst).write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("how", ["truncated", "bit-flipped"])
+def test_damaged_gathered_checkpoint_is_refused_in_one_line(checkpoints, tmp_path, how):
+    bad = tmp_path / "bad.npz"
+    damaged_copy(checkpoints / "c.npz", bad, how)
+    one_line_error(radial("--t-end", "0.008", "--restart", str(bad), "--save", str(tmp_path / "r.npz")), 2,
+                   "restart:", "checkpoint")
+    assert not (tmp_path / "r.npz").exists()
+
+
+@pytest.mark.parametrize("how", ["truncated", "bit-flipped"])
+def test_damaged_rank_file_fails_on_every_rank_without_a_hang(checkpoints, tmp_path, how):
+    """One rank's file of a .ckpt damaged: the checksum in the manifest refuses it, on both ranks, at once."""
+    import shutil
+
+    ck = tmp_path / "c.ckpt"
+    shutil.copytree(checkpoints / "c.ckpt", ck)
+    step = str(np.load(ck / "manifest.npz")["step"])
+    damaged_copy(checkpoints / "c.ckpt" / step / "rank00001.npz", ck / step / "rank00001.npz", how)
+    t0 = time.time()
+    out = radial("--t-end", "0.008", "--restart", str(ck), nproc=2, timeout=120)
+    one_line_error(out, 2, "restart:", "checksum")
+    assert time.time() - t0 < 60
+    serial = radial("--t-end", "0.008", "--restart", str(ck), timeout=120)  # rank 0 assembles: the same refusal
+    one_line_error(serial, 2, "restart:", "checksum")
+
+
+def test_checkpoint_of_another_configuration_names_what_differs(checkpoints, tmp_path):
+    out = radial("--t-end", "0.008", "--restart", str(checkpoints / "c.npz"), "--kernel", "peskin3")
+    one_line_error(out, 2, "restart: fluid:", "kernel peskin4", "kernel peskin3", "--force")
+    out = radial("--t-end", "0.008", "--restart", str(checkpoints / "c.npz"), "--mu-E", "0.06")
+    one_line_error(out, 2, "restart: HyperelasticForce on network: mu_E: the checkpoint has 0.05, this run 0.06")
+    forced = radial("--t-end", "0.008", "--restart", str(checkpoints / "c.npz"), "--mu-E", "0.06", "--force")
+    assert forced.returncode == 0 and "warning: restarting despite a difference: HyperelasticForce" in forced.stdout
+
+
+def test_checkpoint_of_another_scene_is_refused(tmp_path):
+    """The viscous bleb restarted from a poroelastic bleb's checkpoint: refused, naming the first difference."""
+    ck = tmp_path / "poro.npz"
+    scenes = ROOT / "demos"
+    run = [sys.executable, "-m", "fem_poroib.cli", "run", "--progress", "0"]
+    assert subprocess.run(run + [str(scenes / "bleb_poroelastic.toml"), "--t-end", "0.002", "--checkpoint", str(ck)],
+                          capture_output=True, text=True, timeout=300, env=ENV).returncode == 0
+    out = subprocess.run(run + [str(scenes / "bleb_viscous.toml"), "--t-end", "0.004", "--restart", str(ck),
+                                "--checkpoint", str(tmp_path / "v.npz")],
+                         capture_output=True, text=True, timeout=300, env=ENV)
+    one_line_error(out, 2, "restart:")
+    assert not (tmp_path / "v.npz").exists()
+
+
+@pytest.mark.parametrize("fault", ["nan", "missing key", "no format"])
+def test_checkpoint_with_bad_content_is_refused(checkpoints, tmp_path, fault):
+    data = dict(np.load(checkpoints / "c.npz"))
+    if fault == "nan":
+        data["q"] = data["q"].copy()
+        data["q"][3, 1] = np.nan
+    elif fault == "missing key":
+        del data["dt"]
+    else:
+        del data["format"], data["fingerprint"]
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **data)
+    phrase = {"nan": "NaN/Inf in q", "missing key": "no dt", "no format": "format 1"}[fault]
+    one_line_error(radial("--t-end", "0.008", "--restart", str(bad)), 2, "restart:", phrase)
+
+
+def test_failure_on_one_rank_aborts_the_job_instead_of_hanging(tmp_path):
+    """A ParameterError on rank 1 only while rank 0 waits in a collective: within a few seconds rank 1
+    says what went wrong and aborts the job (MPI_Abort), instead of both spinning forever."""
+    script = tmp_path / "one_rank.py"
+    script.write_text(
+        "from mpi4py import MPI\n"
+        "from fem_poroib.cli import run_main\n"
+        "from fem_poroib.errors import ParameterError\n"
+        "def main(argv):\n"
+        "    if MPI.COMM_WORLD.rank == 1:\n"
+        "        raise ParameterError('mesh', 'unreadable on this rank')\n"
+        "    MPI.COMM_WORLD.barrier()\n"
+        "run_main(main)\n")
+    t0 = time.time()
+    out = subprocess.run(["mpirun", "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, env=ENV)
+    assert out.returncode != 0 and time.time() - t0 < 60
+    assert "error on rank 1 only, aborting the job: one_rank.py: error: mesh: unreadable on this rank" in out.stderr

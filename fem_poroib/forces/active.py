@@ -56,6 +56,9 @@ class ActiveContraction:
         self._owned = self._F_local[: network.n_owned]
         self._parallel = network.comm.size > 1
 
+    def fingerprint(self):
+        return {"A": self.A, "kappa": self.kappa, "omega": self.omega}
+
     def tensions(self, t=None):
         """f_ij of the links of this rank's owned cells (each once)."""
         t = self.clock.t if t is None else t

@@ -151,6 +151,10 @@ class Adhesions:
         else:
             _exact_update(self.X, self._Xn0, Xn, self.k / self.zeta(t + 0.5 * dt), dt)
 
+    def fingerprint(self):
+        return {"k": self.k, "A": self.A, "epsilon": self.epsilon, "kappa": self.kappa, "omega": self.omega,
+                "frame": self.frame, "update": self.update}
+
     def stable_dt(self):
         """Forward Euler's limit 2ζ/k over a whole period (what ``update="explicit"`` needs).
 

@@ -40,6 +40,9 @@ class CurveTension:
         _, length = self._segments()
         return self.gamma + self.k * (length / self.curve.seg0 - 1.0)
 
+    def fingerprint(self):
+        return {"gamma": self.gamma, "k": self.k}
+
     def energy(self):
         _, length = self._segments()
         lam = length / self.curve.seg0

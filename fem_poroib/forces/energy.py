@@ -69,6 +69,10 @@ class EnergyForce:
             self._stiffness_form = compat.form(-ufl.derivative(self.force_ufl, self.network.q, du))
         return self._stiffness_form
 
+    def fingerprint(self):
+        """What fixes this force's meaning (compared when a run restarts): the energy form's UFL signature."""
+        return {"energy": self.energy_ufl.signature()}
+
     def energy(self):
         """Total elastic energy E (collective)."""
         if self._energy_form is None:
@@ -95,6 +99,9 @@ class HyperelasticForce(EnergyForce):
         else:  # W(A): a density without named parameters
             W = material.W(A)
         super().__init__(network, W * dx)
+
+    def fingerprint(self):
+        return {"material": self.material.name, **self._values}
 
     def set_parameter(self, name, value):
         """Change a parameter's value (checked like the material's own; no recompilation)."""

@@ -94,6 +94,9 @@ class Links:
                     self.network.comm.Allreduce(MPI.IN_PLACE, F, op=MPI.SUM)  # curve forces from every rank's links
         return self._out
 
+    def fingerprint(self):
+        return {"k": self.k, "links": self.n_links, "a": self.a.name, "b": self.b.name}
+
     def energy(self):
         """Σ_links (k w_a / 2) |X_a − X_b|² (collective with a network side)."""
         Xa = self.a.positions_into(np.empty((self.a.n_owned, 2)))

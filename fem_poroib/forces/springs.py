@@ -74,6 +74,9 @@ class SpringForce(EnergyForce):
             compat.scatter_reverse_add(self._work.x)
         return self._owned
 
+    def fingerprint(self):
+        return {"model": "spring", "lambda_E": self.lambda_E}
+
     def compute_from_energy(self):
         """The same forces assembled from −∂E/∂X of the UFL link energy (the definition)."""
         return super().compute()

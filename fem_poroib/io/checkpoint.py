@@ -19,18 +19,20 @@ count and the partition are those of the run that wrote it (the partition is rep
 gathered state from all files and the usual input-ordered restore follows.
 """
 
+import hashlib
 import shutil
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import ParameterError
+from ..errors import ParameterError, collectively
 from .files import save_npz_atomic
 
 __all__ = ["save", "load", "state_prefix", "gather_state", "restore_state"]
 
 MANIFEST = "manifest.npz"
+REQUIRED = ("steps", "t0", "dt", "integrator")  # the scalars every checkpoint holds
 
 
 def state_prefix(name):
@@ -59,11 +61,18 @@ def restore_state(system, data, whole=True):
     """Set every part's state from a gathered checkpoint dict (on every rank; collective).
 
     With ``whole=False`` the distributed parts hold only this rank's nodes (a per-rank checkpoint).
+    Every rank checks its part (finite values, the nodes it owns) before any ghost is updated,
+    and a failure on any rank is raised on every rank.
     """
-    for name, part in system.named_parts():
-        prefix = state_prefix(name)
-        part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
-                           whole=whole)
+    with collectively(system.comm, "restart"):
+        for key, value in data.items():
+            if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+                raise ParameterError("restart", f"the checkpoint holds NaN/Inf in {key}")
+        for name, part in system.named_parts():
+            prefix = state_prefix(name)
+            part.restore_state({k[len(prefix):]: v for k, v in data.items() if k.startswith(prefix)}, name,
+                               whole=whole)
+    system.sync()
 
 
 def per_rank(path):
@@ -91,16 +100,18 @@ def save(system, path, scalars):
             gathered = part.gather_state()
             if gathered is not None:
                 own.update({prefix + k: v for k, v in gathered.items()})
-    error = None
+    error, digest = None, ""
     try:
-        save_npz_atomic(folder / step / f"rank{comm.rank:05d}.npz", **own)
+        digest = _sha256(save_npz_atomic(folder / step / f"rank{comm.rank:05d}.npz", **own))
     except OSError as exc:
         error = f"rank {comm.rank}: {exc.strerror or exc}"
-    errors = [e for e in comm.allgather(error) if e]
+    answers = comm.allgather((error, digest))
+    errors = [e for e, _ in answers if e]
     if errors:  # every rank raises; the manifest still names the last complete checkpoint
         raise ParameterError("checkpoint", f"cannot write the per-rank checkpoint ({errors[0]})", str(folder))
     if comm.rank == 0:
-        save_npz_atomic(folder / MANIFEST, step=step, ranks=comm.size, local=np.array(local, dtype=str), **scalars)
+        save_npz_atomic(folder / MANIFEST, step=step, ranks=comm.size, local=np.array(local, dtype=str),
+                        sha256=np.array([d for _, d in answers], dtype=str), **scalars)
         for old in folder.glob("step*"):
             if old.name != step and old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)
@@ -110,34 +121,49 @@ def save(system, path, scalars):
     return path
 
 
-def _read(path):
-    with np.load(path, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
+def _sha256(path):
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _read(path, sha256=None):
+    """The arrays of an .npz file, checked against its SHA-256 if one is given; any failure is an OSError."""
+    try:
+        if sha256 is not None and _sha256(path) != str(sha256):
+            raise OSError(f"{Path(path).name} does not match its checksum in the manifest (changed or truncated)")
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except OSError:
+        raise
+    except Exception as exc:  # a truncated or bit-flipped zip: BadZipFile, a bad CRC, a short read
+        raise OSError(f"{Path(path).name}: {type(exc).__name__}: {exc}") from None
 
 
 def load(system, path):
     """Read ``path``: (the run's scalars, a function that sets the system's state from it) (collective).
 
     The scalars come first, so that the caller can refuse a checkpoint of another run before the
-    state is touched.
+    state is touched.  Every error, on any rank, is a ParameterError raised on every rank.
     """
     comm = system.comm
-    data, error = None, None
-    if comm.rank == 0:
-        try:
-            data = _read(Path(path) / MANIFEST if per_rank(path) else path)
-            for key in ("steps", "t0", "dt", "integrator"):
-                if key not in data:
-                    raise KeyError(key)
-        except (OSError, ValueError, KeyError) as exc:
-            error = ParameterError("restart", f"not a readable checkpoint ({type(exc).__name__}: {exc})", str(path))
-    data, error = comm.bcast((data, error), root=0)
-    if error is not None:
-        raise error
+    data = None
+    with collectively(comm, "restart"):
+        if comm.rank == 0:
+            try:
+                data = _read(Path(path) / MANIFEST if per_rank(path) else path)
+            except OSError as exc:
+                raise ParameterError("restart", f"not a readable checkpoint ({exc.strerror or exc})", str(path))
+            missing = [k for k in REQUIRED if k not in data]
+            if missing:
+                raise ParameterError("restart", f"not a checkpoint of this program (no {', '.join(missing)})",
+                                     str(path))
+    data = comm.bcast(data, root=0)
     if not per_rank(path):
         return data, lambda: restore_state(system, data)
     folder = Path(path) / str(data["step"])
-    return data, lambda: _restore_per_rank(system, folder, int(data["ranks"]), [str(p) for p in data["local"]])
+    digests = [str(d) for d in data["sha256"]] if "sha256" in data else None
+    return data, lambda: _restore_per_rank(system, folder, int(data["ranks"]), [str(p) for p in data["local"]],
+                                           digests)
 
 
 def _belongs(key, prefix):
@@ -145,43 +171,48 @@ def _belongs(key, prefix):
     return key.startswith(prefix) if prefix else "__" not in key
 
 
-def _restore_per_rank(system, folder, ranks, local):
+def _restore_per_rank(system, folder, ranks, local, digests):
     comm = system.comm
-    shared, error = None, None
-    if comm.rank == 0:  # the replicated parts are in rank 0's file only
-        try:
-            first = _read(folder / "rank00000.npz")
+
+    def digest(r):
+        return None if digests is None else digests[r]
+
+    shared = None
+    with collectively(comm, "restart"):
+        if comm.rank == 0:  # the replicated parts are in rank 0's file only
+            try:
+                first = _read(folder / "rank00000.npz", digest(0))
+            except OSError as exc:
+                raise ParameterError("restart", f"the checkpoint's rank files are not readable ({exc})", str(folder))
             shared = {k: v for k, v in first.items() if not any(_belongs(k, p) for p in local)}
-        except (OSError, ValueError) as exc:
-            error = ParameterError("restart", f"the checkpoint's rank files are not readable ({exc})", str(folder))
-    shared, error = comm.bcast((shared, error), root=0)
-    if error is not None:
-        raise error
-    own = None
-    if ranks == comm.size:
-        try:
-            own = _read(folder / f"rank{comm.rank:05d}.npz")
-        except (OSError, ValueError):
-            own = None
-    mine = own is not None and all(
-        part.owns_state({k[len(state_prefix(name)):]: v for k, v in own.items() if _belongs(k, state_prefix(name))})
-        for name, part in system.named_parts() if part.distributed)
+    shared = comm.bcast(shared, root=0)
+    own, mine = None, False
+    with collectively(comm, "restart"):
+        if ranks == comm.size:
+            try:
+                own = _read(folder / f"rank{comm.rank:05d}.npz", digest(comm.rank))
+            except OSError:
+                own = None  # rank 0 assembles the state below, and says what is wrong with the file
+        mine = own is not None and all(
+            part.owns_state({k[len(state_prefix(name)):]: v for k, v in own.items()
+                             if _belongs(k, state_prefix(name))})
+            for name, part in system.named_parts() if part.distributed)
     if comm.allreduce(mine, op=MPI.LAND):  # the same ranks and partition: each rank reads its own file
         own.update(shared)
         restore_state(system, own, whole=False)
         return
-    gathered, error = None, None  # another partition or rank count: rank 0 assembles the gathered state
-    if comm.rank == 0:
-        try:
-            parts = [_read(folder / f"rank{r:05d}.npz") for r in range(ranks)]
-            gathered = dict(shared)
-            for prefix in local:
-                order = np.argsort(np.concatenate([p[prefix + "ids"] for p in parts]), kind="stable")
-                for key in [k for k in parts[0] if _belongs(k, prefix)]:
-                    gathered[key] = np.concatenate([p[key] for p in parts])[order]
-        except (OSError, ValueError, KeyError) as exc:
-            error = ParameterError("restart", f"the checkpoint's rank files are incomplete ({exc})", str(folder))
-    gathered, error = comm.bcast((gathered, error), root=0)
-    if error is not None:
-        raise error
+    gathered = None  # another partition or rank count: rank 0 assembles the gathered state
+    with collectively(comm, "restart"):
+        if comm.rank == 0:
+            try:
+                parts = [_read(folder / f"rank{r:05d}.npz", digest(r)) for r in range(ranks)]
+                gathered = dict(shared)
+                for prefix in local:
+                    order = np.argsort(np.concatenate([p[prefix + "ids"] for p in parts]), kind="stable")
+                    for key in [k for k in parts[0] if _belongs(k, prefix)]:
+                        gathered[key] = np.concatenate([p[key] for p in parts])[order]
+            except (OSError, KeyError, ValueError) as exc:
+                raise ParameterError("restart", f"the checkpoint's rank files are incomplete or damaged ({exc})",
+                                     str(folder))
+    gathered = comm.bcast(gathered, root=0)
     restore_state(system, gathered)

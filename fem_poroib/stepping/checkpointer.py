@@ -4,13 +4,26 @@ A checkpoint holds the whole state (every structure's positions, :mod:`fem_poroi
 and the run's scalars: the step, the time, Δt and the clock's origin, the integrator's name and
 its own state (rkc2's stages), and the caller's ``metadata``.  The cadence is ``every`` steps or
 an ``interval`` of simulated time (turned into steps with the run's Δt, again after a restart).
+
+Before a checkpoint is used it is validated: its ``format`` version, the integrator, and the
+system's fingerprint (:meth:`~fem_poroib.system.ImmersedSystem.fingerprint`: structures and
+their point counts, every force's parameters, the grid, viscosity and kernel) against this run's;
+a difference names the first item that differs.  ``force=True`` (``--force`` on the command
+lines) continues anyway, deliberately, from a checkpoint of another configuration, saying what
+differs.  Values are checked finite and per-rank files against their checksums on reading
+(:mod:`fem_poroib.io.checkpoint`).
 """
+
+import json
+
+import numpy as np
 
 from ..errors import ParameterError, check, is_integer, is_real
 from ..io import checkpoint as checkpoints
 
-__all__ = ["Checkpointer"]
+__all__ = ["Checkpointer", "FORMAT"]
 
+FORMAT = 2  # the layout of a checkpoint's entries (1: before the format and the fingerprint were written)
 _INTEGRATOR = "integrator__"  # the prefix of an integrator's own entries
 
 
@@ -42,16 +55,40 @@ class Checkpointer:
     def write(self, sim, path, **extra):
         """Write the run's state to ``path`` (collective)."""
         integrator = sim.integrator
-        scalars = dict(t=sim.t, steps=sim.step_count, integrator=integrator.name, **sim.control.state(),
+        scalars = dict(t=sim.t, steps=sim.step_count, integrator=integrator.name, format=FORMAT,
+                       fingerprint=json.dumps(sim.system.fingerprint()), **sim.control.state(),
                        **{_INTEGRATOR + k: v for k, v in integrator.state().items()}, **self.metadata, **extra)
         return checkpoints.save(sim.system, path, scalars)
 
-    def read(self, sim, path):
-        """Set the system's and the integrator's state from ``path``; returns its scalars (collective)."""
+    def read(self, sim, path, force=False):
+        """Set the system's and the integrator's state from ``path``; returns its scalars (collective).
+
+        A checkpoint of another format or configuration is refused (a ParameterError naming what
+        differs), unless ``force``: then the differences are returned in ``data["differences"]``."""
         data, restore_system = checkpoints.load(sim.system, path)
-        if str(data["integrator"]) != sim.integrator.name:
+        differences = []
+        if "format" not in data or int(data["format"]) != FORMAT:
+            differences.append(f"format {int(data['format']) if 'format' in data else 1}, this program writes "
+                               f"{FORMAT}")
+        else:
+            mine, theirs = sim.system.fingerprint(), json.loads(str(data["fingerprint"]))
+            bodies = {b.name: type(b.structure).__name__.lower() for b in sim.system.bodies}
+            for key in list(theirs) + [k for k in mine if k not in theirs]:
+                if theirs.get(key) == mine.get(key):
+                    continue
+                if key in bodies:  # a structure of another size or kind
+                    differences.append(f"the checkpoint's {key} is another {bodies[key]} ({theirs.get(key, 'none')}; "
+                                       f"this run: {mine[key]})")
+                else:
+                    differences.append(f"{key}: the checkpoint has {theirs.get(key, 'none')}, this run "
+                                       f"{mine.get(key, 'none')}")
+        if str(data["integrator"]) != sim.integrator.name:  # its own state cannot carry over: never forced
             raise ParameterError("restart", f"the checkpoint was written by integrator {data['integrator']}, "
                                  f"not {sim.integrator.name}", str(path))
+        if differences and not force:
+            raise ParameterError("restart", differences[0] + (f" (and {len(differences) - 1} more differences)" if
+                                 len(differences) > 1 else "") + "; --force continues from it anyway", str(path))
         restore_system()
         sim.integrator.set_state({k[len(_INTEGRATOR):]: v for k, v in data.items() if k.startswith(_INTEGRATOR)})
+        data["differences"] = np.array(differences, dtype=str)
         return data

@@ -217,14 +217,18 @@ class Simulation:
         """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank."""
         return self.checkpoints.write(self, path, **extra)
 
-    def restore(self, path):
-        """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks)."""
-        data = self.checkpoints.read(self, path)
+    def restore(self, path, force=False):
+        """Continue from a checkpoint written by :meth:`checkpoint` (collective; any number of ranks).
+
+        A checkpoint of another configuration is refused unless ``force``; returns what differs
+        (a list of lines, empty when nothing does)."""
+        data = self.checkpoints.read(self, path, force)
         self.control.set_state(data)
         self.step_count = int(data["steps"])
         self.checkpoints.schedule(self.control.dt)
         self.system.clock.t = self.t
         self.guard.keep(self.step_count)
+        return [str(d) for d in data["differences"]]
 
     # --- failure ------------------------------------------------------------------------------
     def _fail(self, what):
