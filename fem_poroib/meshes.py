@@ -28,7 +28,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import compat
-from .errors import ParameterError, check, is_integer, is_real
+from .errors import ParameterError, check, collectively, is_integer, is_real
 
 __all__ = ["MESH_DIR", "geo_path", "from_geo", "disk", "cell", "capsule", "ball", "ellipsoid", "load", "check_mesh", "signed_volumes"]
 
@@ -251,15 +251,9 @@ def load(comm, path, gdim=2):
         return from_geo(comm, path, {}, gdim)
     cells = np.zeros((0, gdim + 1), dtype=np.int64)
     x = np.zeros((0, gdim))
-    error = None
-    if comm.rank == 0:
-        try:
+    with collectively(comm, "mesh"):  # whatever meshio raises on rank 0 is raised on every rank
+        if comm.rank == 0:
             cells, x = _read_meshio(path, gdim)
-        except ParameterError as exc:
-            error = exc
-    error = comm.bcast(error, root=0)
-    if error is not None:
-        raise error
     msh = compat.create_mesh(comm, cells, x, gdim)
     check_mesh(msh)
     return msh

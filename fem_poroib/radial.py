@@ -48,8 +48,24 @@ def network(problem, h, comm=MPI.COMM_WORLD, mesh=None):
         msh = meshes.ball(comm, R=problem.R, center=CENTER_3D, h=h)
     net = Network(msh)
     c = center(dim)
+    if mesh is not None:
+        check_same_domain(net, problem, c, mesh)
     net.set_displacement(lambda s: problem.a * (s - c))  # q(r, 0) = a r, radially
     return net
+
+
+def check_same_domain(net, problem, c, mesh):
+    """Refuse a mesh that is not the problem's disk or ball: its farthest node must lie within 2% of R
+    from the centre, and its measure within 5% of πR² (4πR³/3) (collective).  The reference solution
+    describes only that domain: against another one its errors would measure nothing."""
+    R, dim = problem.R, problem.dim
+    local = float(np.max(np.linalg.norm(net.s - c, axis=1))) if net.n_owned else 0.0
+    r_max = net.comm.allreduce(local, op=MPI.MAX)
+    exact = np.pi * R**2 if dim == 2 else 4.0 / 3.0 * np.pi * R**3
+    check(abs(r_max / R - 1) <= 0.02 and abs(net.reference_volume / exact - 1) <= 0.05, "mesh",
+          f"must mesh the problem's {'disk' if dim == 2 else 'ball'} of radius {R:g} centred at {tuple(c)} "
+          f"(this mesh reaches {r_max:.4g} from the centre, measure {net.reference_volume:.4g} against {exact:.4g})",
+          str(mesh))
 
 
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,

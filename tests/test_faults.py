@@ -251,3 +251,12 @@ def test_failure_on_one_rank_aborts_the_job_instead_of_hanging(tmp_path):
                          timeout=120, env=ENV)
     assert out.returncode != 0 and time.time() - t0 < 60
     assert "error on rank 1 only, aborting the job: one_rank.py: error: mesh: unreadable on this rank" in out.stderr
+
+
+def test_mesh_of_another_disk_is_refused(tmp_path):
+    """The reference describes the R = 0.3 disk only: a mesh of another one is refused, not measured."""
+    mesh = tmp_path / "small.xdmf"
+    made = subprocess.run([sys.executable, "-m", "fem_poroib.cli", "mesh", "disk", "--R", "0.2", "--h", "0.05",
+                           "--output", str(mesh)], capture_output=True, text=True, timeout=120, env=ENV)
+    assert made.returncode == 0, made.stderr
+    one_line_error(radial("--t-end", "0.002", "--mesh", str(mesh)), 2, "mesh:", "radius 0.3")
