@@ -35,6 +35,7 @@ and its line in the file::
 """
 
 import math
+import os
 import re
 import tomllib
 from dataclasses import MISSING, dataclass, fields
@@ -53,7 +54,20 @@ from .structures import Curve, Network
 from .system import Body, Clock, ImmersedSystem
 
 __all__ = ["FluidSpec", "CurveSpec", "NetworkSpec", "LinkSpec", "TimeSpec", "Scene", "load_scene", "dump_scene",
-           "build", "describe", "Built"]
+           "build", "describe", "Built", "memory_estimate", "check_memory", "MAX_POINTS", "LINK_SPACINGS"]
+
+# Sanity limits that protect the machine (README "Reliability").  Every count is checked when the
+# scene loads, the memory estimate when it loads (one rank) and again when it is built (the ranks
+# on this machine), before anything large is allocated.
+MAX_POINTS = 1_000_000          # points of one curve, boundary nodes of one network
+MEMORY_FRACTION = 0.75          # of this machine's physical memory that a run may be estimated to need
+LINK_SPACINGS = 4               # links may start at most this many spacings long (see check_link_lengths)
+# Bytes, measured on the Table-1 scenes scaled up (peak RSS of a few steps, fem_poroib on dolfinx 0.5):
+_RANK_BYTES = 300 * 2**20       # one rank's interpreter, dolfinx, PETSc, numba (~250 MB measured)
+_GRID_NODE_BYTES = 16 * 8       # per grid node on each rank holding the grid (~12 doubles measured)
+_CURVE_POINT_BYTES = 400        # per curve point on each rank (~300 measured)
+_NETWORK_NODE_BYTES = 4096      # per network node, all ranks together (~2.2 kB measured after meshing)
+_NEAREST_PAIR_BYTES = 6 * 8     # per (a point, b point) pair while a "nearest" link pairing is searched
 
 
 def _positive(name, value, allow_zero=False):
@@ -119,8 +133,8 @@ class CurveSpec:
                       "and points; or give boundary_of = NETWORK)")
             _point(f"{key}.center", self.center)
             _positive(f"{key}.radius", self.radius)
-            check(is_integer(self.points) and self.points >= 3, f"{key}.points", "must be an integer >= 3",
-                  self.points)
+            check(is_integer(self.points) and 3 <= self.points <= MAX_POINTS, f"{key}.points",
+                  f"must be an integer in [3, {MAX_POINTS}]", self.points)
         _motion(f"{key}.motion", self.motion)
         if self.tension is not None:
             check(isinstance(self.tension, dict) and set(self.tension) == {"gamma", "k"}, f"{key}.tension",
@@ -175,8 +189,8 @@ class NetworkSpec:
             check(getattr(self, n) is None, f"{key}.{n}", f"not used by a {self.shape}", getattr(self, n))
         if self.shape == "disk":
             _positive(f"{key}.radius", self.radius)
-            check(is_integer(self.boundary_points) and self.boundary_points >= 8, f"{key}.boundary_points",
-                  "must be an integer >= 8", self.boundary_points)
+            check(is_integer(self.boundary_points) and 8 <= self.boundary_points <= MAX_POINTS,
+                  f"{key}.boundary_points", f"must be an integer in [8, {MAX_POINTS}]", self.boundary_points)
         else:
             _positive(f"{key}.length", self.length)
             _positive(f"{key}.width", self.width)
@@ -190,6 +204,34 @@ class NetworkSpec:
             _positive(f"{key}.h", self.h)
         if self.active is not None:
             _wave(f"{key}.active", self.active)
+        if self.shape == "capsule":
+            check(self.h < self.width / 2, f"{key}.h", f"must be < width/2 = {self.width / 2:g}", self.h)
+        elif self.h is not None:
+            check(self.h < self.radius, f"{key}.h", f"must be < radius {self.radius:g}", self.h)
+
+    def extent(self):
+        """Half-sizes (x, y) of the region the network covers about its centre."""
+        if self.shape == "disk":
+            return self.radius, self.radius
+        return self.length / 2, self.width / 2
+
+    def edge(self):
+        """The mesh's edge length: ``h``, or a disk's boundary spacing 2πR / boundary_points."""
+        return self.h if self.h is not None else 2 * math.pi * self.radius / self.boundary_points
+
+    def estimated_nodes(self):
+        """Nodes of the mesh gmsh will make: 2/√3 per h² of area (equilateral triangles)."""
+        if self.shape == "disk":
+            area = math.pi * self.radius ** 2
+        else:
+            area = (self.length - self.width) * self.width + math.pi * (self.width / 2) ** 2
+        return 2 / math.sqrt(3) * area / self.edge() ** 2
+
+    def boundary_count(self):
+        """Nodes on the boundary (the points a curve ``boundary_of`` it or a link has there)."""
+        if self.shape == "disk":
+            return self.boundary_points
+        return (2 * (self.length - self.width) + math.pi * self.width) / self.h
 
 
 @dataclass(frozen=True)
@@ -226,9 +268,12 @@ class LinkSpec:
     k: float
     pairing: str = "index"
     remove_sector: float = 0.0
+    max_initial_length: float = None  # allow links to start this long (default: LINK_SPACINGS spacings)
 
     def __post_init__(self):
         _positive("links.k", self.k, allow_zero=True)
+        if self.max_initial_length is not None:
+            _positive("links.max_initial_length", self.max_initial_length)
         check(self.pairing in ("index", "nearest"), "links.pairing", 'must be "index" or "nearest"', self.pairing)
         check(is_real(self.remove_sector) and 0 <= self.remove_sector <= math.pi, "links.remove_sector",
               "must be a half-angle in [0, pi]", self.remove_sector)
@@ -287,10 +332,109 @@ class Scene:
         if self.fluid is None:
             for c in self.curves:
                 check(c.drag is not None, f"curves.{c.name}.motion", "a scene without fluid needs a drag", c.motion)
+        else:
+            self._check_in_box()
+        check_memory(self)
+
+    def _check_in_box(self):
+        """Every circle and network lies inside the periodic box [0, L]² (none larger than it, none across
+        its edges, where it would meet its own periodic image)."""
+        L = self.fluid.L
+        shapes = [(f"curves.{c.name}", c.center, (c.radius, c.radius), "radius") for c in self.curves
+                  if c.boundary_of is None]
+        shapes += [(f"networks.{n.name}", n.center, n.extent(), "radius" if n.shape == "disk" else "length and width")
+                   for n in self.networks]
+        for key, center, half, sizes in shapes:
+            check(2 * max(half) <= L, f"{key}.{sizes.split()[0]}", f"it is {2 * half[0]:g} x {2 * half[1]:g}, "
+                  f"larger than the periodic box (fluid.L = {L:g})", None)
+            lo = [c - h for c, h in zip(center, half)]
+            hi = [c + h for c, h in zip(center, half)]
+            check(min(lo) >= 0 and max(hi) <= L, f"{key}.center", f"with its {sizes} it spans "
+                  f"[{lo[0]:g}, {hi[0]:g}] x [{lo[1]:g}, {hi[1]:g}], outside the periodic box [0, {L:g}]^2 "
+                  f"(fluid.L); move it inside", list(center))
 
     def structure_names(self):
         """The names of the scene's curves and networks (the bodies), curves first."""
         return [c.name for c in self.curves] + [n.name for n in self.networks]
+
+
+# --- sanity: memory and link lengths ------------------------------------------------------------
+
+def _machine_memory():
+    """This machine's physical memory in bytes (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _points(scene, name):
+    """How many points structure ``name`` has (a curve's, or a network's boundary nodes)."""
+    for c in scene.curves:
+        if c.name == name:
+            return c.points if c.boundary_of is None else _points(scene, c.boundary_of)
+    return next(n.boundary_count() for n in scene.networks if n.name == name)
+
+
+def memory_estimate(scene, ranks=1):
+    """Bytes a run of ``scene`` needs on one machine running ``ranks`` of its ranks, by part.
+
+    grid: 16 doubles per node of the N² grid on each rank that holds it (all, unless the layout is
+    distributed); curves: 400 bytes per point on each rank; networks: 4 kB per mesh node (2/√3 per
+    h² of area), shared by the ranks; links paired "nearest": 48 bytes per pair of points searched,
+    on each rank; and 300 MB per rank for the interpreter and libraries.
+    """
+    parts = {"libraries": ranks * _RANK_BYTES}
+    if scene.fluid is not None:
+        holders = 1 if scene.fluid.layout == "distributed" else ranks
+        parts["grid"] = holders * scene.fluid.N ** 2 * _GRID_NODE_BYTES
+    parts["curves"] = ranks * sum(_points(scene, c.name) for c in scene.curves) * _CURVE_POINT_BYTES
+    parts["networks"] = sum(n.estimated_nodes() for n in scene.networks) * _NETWORK_NODE_BYTES
+    parts["links"] = ranks * sum(_points(scene, link.a) * _points(scene, link.b) for link in scene.links
+                                 if link.pairing == "nearest") * _NEAREST_PAIR_BYTES
+    return {k: float(v) for k, v in parts.items() if v}
+
+
+def check_memory(scene, ranks=1):
+    """Refuse a scene whose :func:`memory_estimate` exceeds MEMORY_FRACTION of this machine's memory."""
+    total = _machine_memory()
+    if total is None:
+        return
+    parts = memory_estimate(scene, ranks)
+    need = sum(parts.values())
+    if need > MEMORY_FRACTION * total:
+        gb = 2.0 ** 30
+        what = ", ".join(f"{k} {v / gb:,.1f}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1])
+                         if v >= 0.05 * gb)
+        on = f" by {ranks} ranks" if ranks > 1 else ""
+        raise ParameterError("scene", f"a run would need about {need / gb:,.1f} GB of memory{on} ({what} GB), more "
+                             f"than {MEMORY_FRACTION:.0%} of this machine's {total / gb:.1f} GB; make it smaller "
+                             "(fluid.N, points, boundary_points, h) or run it on more machines")
+
+
+def check_link_lengths(i, spec, xa, xb, grid_spacing):
+    """Refuse links[i] whose ends (points ``xa`` to ``xb``) start more than LINK_SPACINGS spacings apart.
+
+    The spacing is the larger of the grid spacing and the two structures' point spacings along the
+    linked points: a zero-rest-length link longer than that pulls with k times its length from the
+    first step, across several grid cells (usually a misplaced structure).  ``max_initial_length``
+    in the [[links]] table allows longer links deliberately.
+    """
+    if len(xa) == 0:
+        return
+    longest = float(np.linalg.norm(xa - xb, axis=1).max())
+
+    def spacing(x):
+        return float(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1).mean()) if len(x) > 1 else 0.0
+
+    if spec.max_initial_length is not None:
+        limit, how = spec.max_initial_length, "its max_initial_length"
+    else:
+        unit = max(grid_spacing or 0.0, spacing(xa), spacing(xb))
+        limit, how = LINK_SPACINGS * unit, f"{LINK_SPACINGS} spacings ({LINK_SPACINGS} x {unit:.3g})"
+    check(longest <= limit, f"links[{i}]", f"its ends ({spec.a} to {spec.b}) start up to {longest:.3g} apart, more "
+          f"than {how}; move the structures together, or set max_initial_length = {math.ceil(longest * 1.01):g} in "
+          "this [[links]] table to allow it")
 
 
 # --- TOML -------------------------------------------------------------------------------------
@@ -358,17 +502,31 @@ def _override(data, key, text):
     node[last] = value
 
 
+def _read_text(path):
+    """A scene file's text, read as UTF-8 (a byte-order mark allowed); a file that is not text is refused."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError("scene", f"cannot read the file ({exc.strerror or exc})", str(path)) from None
+    if b"\0" in raw:
+        raise ParameterError("scene", f"{path} is not a text file (it holds NUL bytes at byte {raw.index(0)}); a "
+                             "scene is a TOML text file")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ParameterError("scene", f"{path} is not UTF-8 text (byte {raw[exc.start]:#04x} on line {line}); save "
+                             "it as UTF-8") from None
+
+
 def load_scene(path, overrides=()):
     """Read and validate a scene from a TOML file; every error names the key and its line.
 
     ``overrides``: ("links.0.k", "1251.25") pairs (a dotted key, integers indexing arrays of
     tables, and a TOML value) applied before validation, for parameter studies.
     """
+    text = _read_text(Path(path))
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ParameterError("scene", f"cannot read the file ({exc.strerror})", str(path)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -402,8 +560,9 @@ def load_scene(path, overrides=()):
         m = re.match(r"links\[(\d+)\]\.?(\w*)", exc.name)
         where = ("links", int(m.group(1))) + ((m.group(2),) if m and m.group(2) else ()) if m else \
             tuple(exc.name.split("."))
-        line = lines.get(where, lines.get(where[:2], "?"))
-        raise ParameterError(exc.name, f"{exc.allowed} (line {line})", exc.value) from None
+        line = lines.get(where, lines.get(where[:2]))
+        raise ParameterError(exc.name, exc.allowed if line is None else f"{exc.allowed} (line {line})",
+                             exc.value) from None
 
 
 # --- building the solver ---------------------------------------------------------------------------
@@ -429,21 +588,28 @@ def _link_pairs(spec, a, b, comm):
     sb, ib = points(b)
     if spec.pairing == "index":
         check(len(ia) == len(ib), "links.pairing", f'"index" needs the same number of points ({len(ia)} != {len(ib)})')
-        pa, pb = ia, ib
+        pa, pb, xb = ia, ib, sb
     else:  # each point of a to the nearest point of b
         d2 = ((sa[:, None, :] - sb[None, :, :]) ** 2).sum(axis=2)
-        pa, pb = ia, ib[np.argmin(d2, axis=1)]
+        nearest = np.argmin(d2, axis=1)
+        pa, pb, xb = ia, ib[nearest], sb[nearest]
+    xa = sa
     if spec.remove_sector > 0:
         c = a.center_ref
         theta = np.arctan2(sa[:, 1] - c[1], sa[:, 0] - c[0])
         keep = np.abs(theta) >= spec.remove_sector
-        pa, pb = pa[keep], pb[keep]
-    return pa, pb
+        pa, pb, xa, xb = pa[keep], pb[keep], xa[keep], xb[keep]
+    return pa, pb, xa, xb
 
 
 def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     """Create the structures, forces, fluid and system a scene lists, and nothing else (collective)."""
 
+    if comm.size > 1:  # the ranks on this machine share its memory
+        local = comm.Split_type(MPI.COMM_TYPE_SHARED)
+        ranks = local.size
+        local.Free()
+        check_memory(scene, ranks)
     structures, bodies, forces = {}, [], []
     clock = Clock()
     for n in scene.networks:
@@ -475,9 +641,11 @@ def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
         if n.active is not None:
             forces.append(ActiveContraction(net, n.active["A"], n.active["wavelength"], n.active["period"], clock))
     links = []
-    for spec in scene.links:
+    grid_spacing = scene.fluid.L / scene.fluid.N if scene.fluid is not None else None
+    for i, spec in enumerate(scene.links):
         a, b = structures[spec.a], structures[spec.b]
-        pa, pb = _link_pairs(spec, a, b, comm)
+        pa, pb, xa, xb = _link_pairs(spec, a, b, comm)
+        check_link_lengths(i, spec, xa, xb, grid_spacing)
         link = Links(a, pa, b, pb, spec.k)
         links.append(link)
         forces.append(link)
