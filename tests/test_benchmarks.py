@@ -76,3 +76,11 @@ def test_work_precision_quick(tmp_path):
     assert sd[0.02] < 0.2 * be[0.01]
     assert len(report["kernels"]) >= 6 and (tmp_path / "wp.png").is_file()
     assert (tmp_path / "wp.csv").read_text().startswith("integrator,N,dt,L2")
+
+
+def test_guard_cost_quick(tmp_path):
+    """The state check's speed part is measured (a positive time, a share of the step below 10%)."""
+    path = tmp_path / "g.json"
+    bench("guard_cost.py", "--N", "32", "--steps", "20", "--repeats", "3", "--json", str(path))
+    (row,) = json.loads(path.read_text())
+    assert row["points"] > 300 and 0 < row["speed_check_us"] and 0 < row["speed_check_share"] < 0.1

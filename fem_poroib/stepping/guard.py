@@ -11,6 +11,7 @@ the force term that grew most between it and the bad state.
 
 import math
 
+import numba
 import numpy as np
 from mpi4py import MPI
 
@@ -41,7 +42,7 @@ class Guard:
 
     def check(self, step):
         """Check the state at ``step`` (collective): None and keep it, or what is wrong."""
-        problem = self.system.state_check() or self._too_fast(step)
+        problem = self.system.state_check() or self._too_fast(step)  # the speed only of a finite state
         if problem is None:
             self.keep(step)
         return problem
@@ -51,14 +52,18 @@ class Guard:
         steps = step - self.kept_step
         if steps <= 0:
             return None
-        current = self.system.state_arrays()
-        local = max((float(np.max(np.abs(c - k))) for c, k in zip(current[:self.n_bodies], self.kept) if c.size),
-                    default=0.0)
-        moved = self.system.comm.allreduce(local, op=MPI.MAX) if self.system.comm.size > 1 else local
-        if not moved <= self.speed_limit * steps:  # NaN counts as too fast
-            return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
-                    f"{self.speed_limit:.3g} (blowing up)")
-        return None
+        limit = self.speed_limit * steps
+        pairs = list(zip(self.system.state_arrays()[:self.n_bodies], self.kept))
+        beyond = sum(_count_beyond(c.reshape(-1), k.reshape(-1), limit) for c, k in pairs)
+        comm = self.system.comm
+        if comm.size > 1:
+            beyond = comm.allreduce(beyond, op=MPI.SUM)
+        if not beyond:
+            return None
+        local = max((float(np.max(np.abs(c - k))) for c, k in pairs if c.size), default=0.0)
+        moved = comm.allreduce(local, op=MPI.MAX) if comm.size > 1 else local
+        return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
+                f"{self.speed_limit:.3g} (blowing up)")
 
     def keep(self, step):
         """Take the current state as the last good one, at ``step``."""
@@ -110,3 +115,14 @@ def force_sizes(system):
             label += f" #{k}"
         sizes[label] = system.comm.allreduce(local, op=MPI.MAX) if system.comm.size > 1 else local
     return sizes
+
+
+@numba.njit(cache=True, fastmath=True)
+def _count_beyond(a, b, limit):
+    """How many |a − b| > limit, over two flat arrays: one vectorised pass, no temporaries (a count
+    vectorises where a running maximum does not).  fastmath: meaningless if an entry is NaN; the
+    guard calls it only after ``state_check`` found none."""
+    n = 0
+    for i in range(a.shape[0]):
+        n += abs(a[i] - b[i]) > limit
+    return n
