@@ -1,5 +1,10 @@
-"""ParaView output: the network XDMF and the grid VTK files read back."""
+"""ParaView output: the network XDMF and the grid VTK files read back; series replaced or continued;
+failed writes (a vanished folder, a full disk) as one line, with the previous files kept."""
 
+import errno
+import json
+import os
+import shutil
 from pathlib import Path
 
 import h5py
@@ -7,7 +12,9 @@ import numpy as np
 import pytest
 from helpers import launch
 
+from fem_poroib.errors import ParameterError
 from fem_poroib.fluid import PeriodicGrid
+from fem_poroib.io.files import FileWriteError, save_json_atomic
 from fem_poroib.io.paraview import CurveVTK, GridVTK, read_vti, read_vtp
 from fem_poroib.structures import Curve
 
@@ -69,3 +76,82 @@ def test_demo_output_reads_back(tmp_path, nproc):
     fluid = read_vti(out / "fluid_0002.vti")
     assert fluid["velocity"].shape == (2, 32, 32) and fluid["pressure"].shape == (32, 32)
     assert np.all(np.isfinite(fluid["velocity"]))
+
+
+def _series(folder, name):
+    import xml.etree.ElementTree as ET
+
+    return [(float(d.get("timestep")), d.get("file")) for d in ET.parse(folder / f"{name}.pvd").getroot().iter("DataSet")]
+
+
+def test_a_new_run_replaces_the_series_and_a_restart_continues_it(tmp_path):
+    curve = Curve.circle((1.0, 2.0), 0.5, 16)
+    first = CurveVTK(curve, tmp_path, "membrane")
+    for t in (0.0, 1.0, 2.0, 3.0):
+        first.write(t)
+    kept = (tmp_path / "membrane_0001.vtp").read_bytes()
+    restarted = CurveVTK(curve, tmp_path, "membrane", t_start=1.0)  # nothing changes before it writes
+    assert len(list(tmp_path.glob("membrane_*.vtp"))) == 4
+    curve.X[:] += 0.25
+    restarted.write(1.0)  # the state it restarts from: replaces the entry at t = 1
+    restarted.write(1.5)
+    assert _series(tmp_path, "membrane") == [(0.0, "membrane_0000.vtp"), (1.0, "membrane_0001.vtp"),
+                                             (1.5, "membrane_0002.vtp")]
+    assert sorted(p.name for p in tmp_path.glob("membrane_*")) == ["membrane_0000.vtp", "membrane_0001.vtp",
+                                                                   "membrane_0002.vtp"]  # t = 3's file removed
+    assert (tmp_path / "membrane_0001.vtp").read_bytes() != kept
+    fresh = CurveVTK(curve, tmp_path, "membrane")
+    fresh.write(0.0)
+    assert _series(tmp_path, "membrane") == [(0.0, "membrane_0000.vtp")]
+    assert sorted(p.name for p in tmp_path.glob("membrane_*")) == ["membrane_0000.vtp"]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_restart_refuses_a_collection_it_cannot_read(tmp_path):
+    (tmp_path / "fluid.pvd").write_text("<VTKFile")
+    with pytest.raises(ParameterError, match="output: cannot continue the series in .*fluid.pvd"):
+        GridVTK(PeriodicGrid(N=8, dim=2), tmp_path, "fluid", t_start=1.0)
+    GridVTK(PeriodicGrid(N=8, dim=2), tmp_path, "fluid")  # a new series replaces it
+
+
+def test_a_vanished_folder_is_one_line_and_nothing_is_recreated(tmp_path):
+    grid = PeriodicGrid(N=8, dim=2)
+    folder = tmp_path / "pv"
+    folder.mkdir()
+    writer = GridVTK(grid, folder, "fluid")
+    writer.write(0.0, np.zeros(grid.vector_shape))
+    shutil.rmtree(folder)
+    with pytest.raises(FileWriteError, match=rf"^output: cannot write {folder}/fluid_0001.vti \(No such file or "
+                                             r"directory\)$"):
+        writer.write(1.0, np.zeros(grid.vector_shape))
+    assert not folder.exists()
+
+
+def test_network_pair_whose_folder_vanished(tmp_path):
+    from fem_poroib import meshes
+    from fem_poroib.io.paraview import NetworkXDMF
+    from fem_poroib.structures import Network
+    from mpi4py import MPI
+
+    net = Network(meshes.disk(MPI.COMM_WORLD, R=0.3, h=0.1))
+    folder = tmp_path / "pv"
+    writer = NetworkXDMF(net, folder)
+    writer.write(0.0)
+    shutil.rmtree(folder)
+    with pytest.raises(FileWriteError, match=rf"^output: cannot write {folder}/network\.(h5|xdmf) \("):
+        writer.close()
+    assert not folder.exists()
+
+
+def test_failed_writes_keep_the_previous_file_and_leave_no_temporary(tmp_path, monkeypatch):
+    path = tmp_path / "r.json"
+    save_json_atomic(path, {"a": 1})
+
+    def full(fh, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(json, "dumps", full)
+    with pytest.raises(FileWriteError, match=r"^json: cannot write .*r\.json \(No space left on device\)$") as info:
+        save_json_atomic(path, {"a": 2}, name="json")
+    assert isinstance(info.value, OSError) and info.value.errno == errno.ENOSPC
+    assert path.read_text() == '{\n  "a": 1\n}\n' and sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]

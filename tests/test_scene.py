@@ -221,3 +221,60 @@ def test_poroelastic_crawl_restart_with_rkc2_is_bit_identical(tmp_path):
     assert int(a["steps"]) == int(b["steps"]) == 50 and int(a["integrator__stages"]) >= 10
     for key in ("adhesion__X", "cytoskeleton__q", "membrane__X"):
         assert np.array_equal(a[key], b[key]), key
+
+
+def _bleb(tmp_path, edit=lambda t: t, name="bleb_viscous.toml"):
+    path = tmp_path / "scene.toml"
+    path.write_text(edit((DEMOS / name).read_text()))
+    return path
+
+
+def test_scene_files_are_utf8_with_or_without_a_byte_order_mark(tmp_path):
+    text = (DEMOS / "bleb_viscous.toml").read_text().replace('name = "bleb, viscous cytoplasm"', 'name = "bleb, µm"')
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert load_scene(path).name == "bleb, µm"
+    path.write_bytes(text.encode("utf-16"))
+    with pytest.raises(ParameterError, match=r"scene: .*bom\.toml is not (a text file|UTF-8 text)"):
+        load_scene(path)
+
+
+@pytest.mark.parametrize("edit, name, message", [
+    (lambda t: t.replace("boundary_points = 267", "boundary_points = 2000000"), "bleb_poroelastic.toml",
+     r"networks\.cytoskeleton\.boundary_points: must be an integer in \[8, 1000000\] \(line 42\)"),
+    (lambda t: t.replace("center = [200.0, 200.0]", "center = [200.0, 360.0]", 1), "crawl_poroelastic.toml",
+     r"networks\.cytoskeleton\.center: with its length and width it spans \[50, 350\] x \[310, 410\], outside the "
+     r"periodic box \[0, 400\]\^2"),
+    (lambda t: t.replace("length = 300.0", "length = 500.0", 1), "crawl_poroelastic.toml",
+     r"networks\.cytoskeleton\.length: it is 500 x 100, larger than the periodic box \(fluid.L = 400\)"),
+    (lambda t: t.replace("h = 9.37", "h = 60.0", 1), "crawl_poroelastic.toml",
+     r"networks\.cytoskeleton\.h: must be < width/2 = 50 \(line 20\)"),
+])
+def test_sanity_limits_name_key_and_line(tmp_path, edit, name, message):
+    with pytest.raises(ParameterError, match=message):
+        load_scene(_bleb(tmp_path, edit, name))
+
+
+def test_memory_estimate_is_checked_against_the_machine(tmp_path, monkeypatch):
+    import fem_poroib.scene as scene_module
+
+    path = _bleb(tmp_path, lambda t: t.replace("N = 64", "N = 4096"))
+    parts = scene_module.memory_estimate(load_scene(path))
+    assert parts["grid"] == 4096 ** 2 * 128 and set(parts) == {"libraries", "grid", "curves"}
+    monkeypatch.setattr(scene_module, "_machine_memory", lambda: 2 * 2 ** 30)
+    with pytest.raises(ParameterError, match=r"^scene: a run would need about 2\.3 GB of memory \(grid 2\.0, "
+                                             r"libraries 0\.3 GB\), more than 75% of this machine's 2\.0 GB"):
+        load_scene(path)
+    load_scene(DEMOS / "bleb_poroelastic.toml")  # ~0.33 GB: fits
+
+
+def test_long_links_are_refused_unless_allowed(tmp_path):
+    moved = _bleb(tmp_path, lambda t: t.replace("radius = 9.99", "radius = 5.0"))
+    with pytest.raises(ParameterError, match=r"links\[0\]: its ends \(cortex to membrane\) start up to 5 apart, "
+                                             r"more than 4 spacings \(4 x 0\.469\).*max_initial_length = 6 "):
+        build(load_scene(moved), MPI.COMM_WORLD)
+    allowed = _bleb(tmp_path, lambda t: t.replace("radius = 9.99", "radius = 5.0")
+                    .replace('pairing = "index"', 'pairing = "index"\nmax_initial_length = 6.0'))
+    scene = load_scene(allowed)
+    assert scene.links[0].max_initial_length == 6.0 and load_scene(allowed) == scene
+    assert len(build(scene, MPI.COMM_WORLD).links[0].ia) == 249

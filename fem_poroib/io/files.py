@@ -15,6 +15,7 @@ system's temporary folder is used instead, with one warning line (:func:`cache_d
 """
 
 import errno
+import io
 import json
 import os
 import resource
@@ -226,8 +227,14 @@ def _atomic_write(path, write, name=None, create=True):
 
 
 def save_npz_atomic(path, **arrays):
-    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
-    return _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path.
+
+    The archive is made in memory and written in one piece: a zip file left open on a failed write
+    would try to finish itself when collected and print a traceback.
+    """
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return _atomic_write(path, lambda fh: fh.write(buffer.getbuffer()))
 
 
 def save_bytes_atomic(path, data, name=None, create=True):
