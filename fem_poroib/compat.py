@@ -50,7 +50,8 @@ def vector_function_space(msh, degree=1):
 
 
 def jit_cache_dir():
-    """Where compiled forms are cached: ``$FEM_POROIB_CACHE/dolfinx`` or ``~/.cache/fem_poroib/dolfinx``."""
+    """Where compiled forms are cached: ``$FEM_POROIB_CACHE/dolfinx`` or ``~/.cache/fem_poroib/dolfinx`` (a private
+    temporary folder, with one warning line, if that cannot be written: :func:`~fem_poroib.io.files.cache_dir`)."""
     return cache_dir("dolfinx")
 
 

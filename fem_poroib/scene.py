@@ -6,9 +6,13 @@ elasticity, a curve's tension, attachment links between two structures) and whet
 fluid.  :func:`build` creates only what the scene lists: no grid or Stokes solver without a
 fluid, no finite-element assembly without a network, no link search without links.
 
-Scenes load from TOML (:func:`load_scene`); unknown keys, missing or out-of-range values and
+Scenes load from TOML (:func:`load_scene`, UTF-8); unknown keys, missing or out-of-range values and
 references to undefined structures are refused with a :class:`ParameterError` that names the key
-and its line in the file::
+and its line in the file.  So are scenes that would hurt the machine or cannot be meant: more than
+``MAX_POINTS`` points on a curve or a network's boundary, an estimated memory need
+(:func:`memory_estimate`) above ``MEMORY_FRACTION`` of this machine's memory, a circle or network
+outside the periodic box [0, L]², and (when built) links whose ends start more than
+``LINK_SPACINGS`` spacings apart unless their table sets ``max_initial_length``::
 
     name = "viscous bleb"
     [fluid]
@@ -27,6 +31,7 @@ and its line in the file::
     k = 2502.5
     pairing = "index"            # same-size curves: point i to point i; or "nearest"
     remove_sector = 0.2160       # half-angle (rad) around θ = 0 whose links are cut at t = 0
+    # max_initial_length = 90.0  # allow links that start this long (default: 4 grid/point spacings)
     [time]
     t_end = 20.0
     dt = 5e-5
