@@ -7,9 +7,11 @@ that went unstable (exit status 3); :class:`Interrupted` by a run stopped by
 SIGINT or SIGTERM after writing its checkpoint (exit status 130 or 143).
 """
 
-__all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer", "collectively"]
+__all__ = ["ParameterError", "InstabilityError", "Interrupted", "check", "is_real", "is_integer", "first_error",
+           "raise_together", "collectively"]
 
 import contextlib
+import copy
 import numbers
 import pickle
 
@@ -64,17 +66,45 @@ def is_integer(v):
     return isinstance(v, numbers.Integral) and not isinstance(v, bool)
 
 
+def first_error(comm, error):
+    """The first failing rank's error, on every rank (``error``: an exception, or None on a rank that
+    succeeded; collective on ``comm`` when it has more than one rank: one small allgather).  The
+    other ranks' copy of a :class:`ParameterError` says which rank it came from."""
+    if comm is None or comm.size == 1:
+        return error
+    try:
+        pickle.dumps(error)
+    except Exception:  # noqa: BLE001  (an unpicklable error travels as its text)
+        error = ParameterError("error", str(error))
+    errors = comm.allgather(error)
+    bad = [r for r, e in enumerate(errors) if e is not None]
+    if not bad:
+        return None
+    first = errors[bad[0]]
+    if bad[0] != comm.rank and isinstance(first, ParameterError):  # the same type (a FileWriteError stays one)
+        first = copy.copy(first)
+        ParameterError.__init__(first, first.name, f"{first.allowed} (on rank {bad[0]})", first.value)
+    return first
+
+
+def raise_together(comm, error):
+    """Raise :func:`first_error` on every rank if any rank has an error: a rank never waits in a
+    collective while another raised (collective)."""
+    error = first_error(comm, error)
+    if error is not None:
+        raise error
+
+
 @contextlib.contextmanager
 def collectively(comm, name):
     """Run the block on every rank of ``comm``; if it raised on any rank, raise on every rank.
 
-    Every rank ends the block at one small collective (an allgather of what went wrong), so a
-    failure on one rank only (a truncated file it alone reads, a node count it alone checks)
-    becomes the same one-line error everywhere instead of leaving the other ranks waiting in the
-    next collective.  The first failing rank's error is raised (the other ranks' copies say which
-    rank): ours as they are, any other exception as a :class:`ParameterError` naming ``name``.
-    The block must not itself call collectives (a rank that failed before one would leave the
-    others waiting in it).
+    Every rank ends the block at one small collective (:func:`raise_together`), so a failure on
+    one rank only (a truncated file it alone reads, a node count it alone checks, a file only
+    rank 0 writes) becomes the same one-line error everywhere instead of leaving the other ranks
+    waiting in the next collective.  Our errors travel as they are, any other exception as a
+    :class:`ParameterError` naming ``name``.  The block must not itself call collectives (a rank
+    that failed before one would leave the others waiting in it).
     """
     error = None
     try:
@@ -83,16 +113,4 @@ def collectively(comm, name):
         error = exc
     except Exception as exc:  # noqa: BLE001  (whatever failed in the block is reported, on every rank)
         error = ParameterError(name, f"{type(exc).__name__}: {exc}")
-    if comm is not None and comm.size > 1:
-        try:
-            pickle.dumps(error)
-        except Exception:  # noqa: BLE001  (an unpicklable error travels as its text)
-            error = ParameterError(name, str(error))
-        errors = comm.allgather(error)
-        bad = [r for r, e in enumerate(errors) if e is not None]
-        if bad:
-            error = errors[bad[0]]
-            if bad[0] != comm.rank and isinstance(error, ParameterError):
-                error = ParameterError(error.name, f"{error.allowed} (on rank {bad[0]})", error.value)
-    if error is not None:
-        raise error
+    raise_together(comm, error)

@@ -10,8 +10,8 @@
 Only :mod:`files` is imported here (the other two sit above the structures and the system).
 """
 
-from .files import (FileWriteError, cache_dir, network_state, raise_together, save_bytes_atomic, save_figure_atomic,
-                    save_json_atomic, save_npz_atomic)
+from .files import (FileWriteError, cache_dir, network_state, save_bytes_atomic, save_figure_atomic, save_json_atomic,
+                    save_npz_atomic)
 
 __all__ = ["cache_dir", "save_npz_atomic", "save_json_atomic", "save_bytes_atomic", "save_figure_atomic",
-           "network_state", "FileWriteError", "raise_together"]
+           "network_state", "FileWriteError"]

@@ -83,9 +83,10 @@ def save(system, path, scalars):
     """Write the state of ``system`` and the run's ``scalars`` (a dict) to ``path`` (collective)."""
     if not per_rank(path):
         state = gather_state(system)
-        if state is not None:
-            state.update(scalars)
-            save_npz_atomic(path, **state)
+        with collectively(system.comm, "checkpoint"):  # rank 0 writes; a full disk there is raised everywhere
+            if state is not None:
+                state.update(scalars)
+                save_npz_atomic(path, **state)
         return path
     comm = system.comm
     folder = Path(path)

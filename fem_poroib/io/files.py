@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = ["cache_dir", "set_up_caches", "save_npz_atomic", "save_json_atomic", "save_bytes_atomic",
-           "save_figure_atomic", "network_state", "FileWriteError", "write_error", "first_error", "raise_together",
+           "save_figure_atomic", "network_state", "FileWriteError", "write_error",
            "room_for"]
 
 
@@ -57,22 +57,6 @@ def write_error(path, exc, name=None):
     if name is None:
         return FileWriteError(str(path), f"cannot write ({reason})", None, code, reason)
     return FileWriteError(name, f"cannot write {path} ({reason})", None, code, reason)
-
-
-def first_error(comm, error):
-    """The first rank's error of those given (an exception, or None on a rank that succeeded), on every
-    rank (collective on ``comm`` when it has more than one rank; one small allgather)."""
-    if comm is not None and comm.size > 1:
-        error = next((e for e in comm.allgather(error) if e is not None), None)
-    return error
-
-
-def raise_together(comm, error):
-    """Raise ``error`` (an exception, or None) on every rank if any rank has one (collective, see
-    :func:`first_error`): a rank never waits in a collective while another raised."""
-    error = first_error(comm, error)
-    if error is not None:
-        raise error
 
 
 def room_for(path, nbytes):

@@ -49,7 +49,8 @@ from dolfinx.io import XDMFFile
 
 from ..errors import ParameterError
 from ..structures import Curve, Network
-from .files import FileWriteError, first_error, raise_together, room_for, save_bytes_atomic, write_error
+from ..errors import first_error, raise_together
+from .files import FileWriteError, room_for, save_bytes_atomic, write_error
 
 __all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
 
