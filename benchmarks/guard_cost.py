@@ -8,7 +8,8 @@ points' speed since the last good state (no point faster than a grid spacing per
 Measured, for each N, in one process: the median step (``Simulation.advance`` of a block, with
 the radial demo's ``check_every = 1``, so every step is checked), the median time of one whole
 check, and of its speed part alone; the speed check's share of a checked step is the overhead
-the speed check adds.  The scene demos check every 10 steps, where the share is a tenth of it.
+the speed check adds (the check's copy-and-count pass against the plain copy it replaced).  The
+scene demos check every 10 steps, where the share is a tenth of it.
 
     python3 benchmarks/guard_cost.py [--N 64 128] [--json out.json]
 """
@@ -42,7 +43,11 @@ def measure(N, steps, repeats):
     step = median_seconds(lambda: sim.advance(steps), repeats) / steps
     guard = sim.guard
     check = median_seconds(lambda: guard.check(sim.step_count), 200)
-    speed = median_seconds(lambda: guard._too_fast(sim.step_count + 1), 200)  # one step after the kept state
+    # the speed check is counted in the pass that copies the state into the guard's spare buffers: its
+    # cost is that pass against the plain copy the guard made before it had the check (keep)
+    counted = median_seconds(lambda: guard._copy_and_check_speed(sim.step_count + 1), 200)  # one step on
+    copied = median_seconds(lambda: guard.keep(sim.step_count), 200)
+    speed = max(counted - copied, 0.0)
     return {"N": N, "points": sim.system.network.n_global, "step_ms": 1e3 * step, "check_us": 1e6 * check,
             "speed_check_us": 1e6 * speed, "speed_check_share": speed / step}
 

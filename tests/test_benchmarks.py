@@ -79,8 +79,9 @@ def test_work_precision_quick(tmp_path):
 
 
 def test_guard_cost_quick(tmp_path):
-    """The state check's speed part is measured (a positive time, a share of the step below 10%)."""
+    """The state check's speed part is measured (the copy-and-count pass against a plain copy: a time
+    that may round to zero, a share of the step below 10%)."""
     path = tmp_path / "g.json"
     bench("guard_cost.py", "--N", "32", "--steps", "20", "--repeats", "3", "--json", str(path))
     (row,) = json.loads(path.read_text())
-    assert row["points"] > 300 and 0 < row["speed_check_us"] and 0 < row["speed_check_share"] < 0.1
+    assert row["points"] > 300 and row["check_us"] > 0 and 0 <= row["speed_check_share"] < 0.1

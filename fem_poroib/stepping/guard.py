@@ -31,6 +31,11 @@ class Guard:
         self.system = system
         self.every = int(check_every)
         self.kept = system.copy_state()
+        self._spare = system.copy_state()  # the candidate: written (and its speed counted) in one pass per check
+        # flat views, made once: the state arrays are updated in place, never replaced
+        self._flat = [a.reshape(-1) for a in system.state_arrays()]
+        self._kept_flat = [a.reshape(-1) for a in self.kept]
+        self._spare_flat = [a.reshape(-1) for a in self._spare]
         self.kept_step = 0
         self.n_bodies = len(system.bodies)  # the first arrays of the state are the bodies' positions
         # the fluid's grid spacing, else the finest structure's point spacing
@@ -42,24 +47,30 @@ class Guard:
 
     def check(self, step):
         """Check the state at ``step`` (collective): None and keep it, or what is wrong."""
-        problem = self.system.state_check() or self._too_fast(step)  # the speed only of a finite state
+        problem = self.system.state_check() or self._copy_and_check_speed(step)  # the speed only of a finite state
         if problem is None:
-            self.keep(step)
+            self.kept, self._spare = self._spare, self.kept
+            self._kept_flat, self._spare_flat = self._spare_flat, self._kept_flat
+            self.kept_step = step
         return problem
 
-    def _too_fast(self, step):
-        """What is wrong if some point moved more than ``speed_limit`` per step since the kept state (collective)."""
+    def _copy_and_check_speed(self, step):
+        """Copy the state into the spare buffers and count, in the same pass, the points that moved more
+        than ``speed_limit`` per step since the kept state; what is wrong if any did (collective)."""
         steps = step - self.kept_step
-        if steps <= 0:
-            return None
-        limit = self.speed_limit * steps
-        pairs = list(zip(self.system.state_arrays()[:self.n_bodies], self.kept))
-        beyond = sum(_count_beyond(c.reshape(-1), k.reshape(-1), limit) for c, k in pairs)
+        limit = self.speed_limit * steps if steps > 0 else np.inf
+        beyond = 0
+        for i, (c, k, s) in enumerate(zip(self._flat, self._kept_flat, self._spare_flat)):
+            if i < self.n_bodies:
+                beyond += _copy_counting(c, k, s, limit)
+            else:  # exact parts (adhesion points): not bodies of the fluid, no speed limit
+                s[:] = c
         comm = self.system.comm
         if comm.size > 1:
             beyond = comm.allreduce(beyond, op=MPI.SUM)
         if not beyond:
             return None
+        pairs = zip(self.system.state_arrays()[:self.n_bodies], self.kept)
         local = max((float(np.max(np.abs(c - k))) for c, k in pairs if c.size), default=0.0)
         moved = comm.allreduce(local, op=MPI.MAX) if comm.size > 1 else local
         return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
@@ -118,11 +129,13 @@ def force_sizes(system):
 
 
 @numba.njit(cache=True, fastmath=True)
-def _count_beyond(a, b, limit):
-    """How many |a − b| > limit, over two flat arrays: one vectorised pass, no temporaries (a count
-    vectorises where a running maximum does not).  fastmath: meaningless if an entry is NaN; the
-    guard calls it only after ``state_check`` found none."""
+def _copy_counting(current, kept, spare, limit):
+    """spare ← current, and how many |current − kept| > limit, over flat arrays in one vectorised pass
+    (a count vectorises where a running maximum does not).  fastmath: the count is meaningless if an
+    entry is NaN; the guard counts only after ``state_check`` found none."""
     n = 0
-    for i in range(a.shape[0]):
-        n += abs(a[i] - b[i]) > limit
+    for i in range(current.shape[0]):
+        x = current[i]
+        spare[i] = x
+        n += abs(x - kept[i]) > limit
     return n

@@ -174,7 +174,8 @@ class Simulation:
                 self.checkpoint(self.checkpoints.path)
         if signum:
             self._stop_interrupted(signum)
-        self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
+        if self.progress.every:
+            self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
         return True
 
     def _step_integrator(self, dt):
