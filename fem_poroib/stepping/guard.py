@@ -37,6 +37,7 @@ class Guard:
         self._kept_flat = [a.reshape(-1) for a in self.kept]
         self._spare_flat = [a.reshape(-1) for a in self._spare]
         self.kept_step = 0
+        self.parallel = system.comm.size > 1
         self.n_bodies = len(system.bodies)  # the first arrays of the state are the bodies' positions
         # the fluid's grid spacing, else the finest structure's point spacing
         self.speed_limit = system.fluid.grid.h if system.fluid is not None else \
@@ -60,19 +61,19 @@ class Guard:
         steps = step - self.kept_step
         limit = self.speed_limit * steps if steps > 0 else np.inf
         beyond = 0
-        for i, (c, k, s) in enumerate(zip(self._flat, self._kept_flat, self._spare_flat)):
-            if i < self.n_bodies:
-                beyond += _copy_counting(c, k, s, limit)
-            else:  # exact parts (adhesion points): not bodies of the fluid, no speed limit
-                s[:] = c
+        nb = self.n_bodies
+        for c, k, s in zip(self._flat[:nb], self._kept_flat[:nb], self._spare_flat[:nb]):
+            beyond += _copy_counting(c, k, s, limit)
+        for c, s in zip(self._flat[nb:], self._spare_flat[nb:]):  # exact parts (adhesion points): no speed limit
+            s[:] = c
         comm = self.system.comm
-        if comm.size > 1:
+        if self.parallel:
             beyond = comm.allreduce(beyond, op=MPI.SUM)
         if not beyond:
             return None
         pairs = zip(self.system.state_arrays()[:self.n_bodies], self.kept)
         local = max((float(np.max(np.abs(c - k))) for c, k in pairs if c.size), default=0.0)
-        moved = comm.allreduce(local, op=MPI.MAX) if comm.size > 1 else local
+        moved = comm.allreduce(local, op=MPI.MAX) if self.parallel else local
         return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
                 f"{self.speed_limit:.3g} (blowing up)")
 

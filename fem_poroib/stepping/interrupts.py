@@ -32,6 +32,7 @@ class Interrupts:
 
     def __init__(self, comm):
         self.comm = comm
+        self.size = comm.size
         self.signum = 0  # the first signal received, 0 if none
         self._interval = 1
         self._last = None  # (wall time, step) of the last look
@@ -61,7 +62,7 @@ class Interrupts:
 
     def agreed(self, step):
         """The signal some rank received (0: none), the same on every rank; looked at every few steps (collective)."""
-        if self.comm.size == 1:
+        if self.size == 1:
             return self.signum
         now = time.perf_counter()
         if self._last is None or step < self._last[1]:  # the first look, or a restart from an earlier step

@@ -117,9 +117,10 @@ class Simulation:
         self._tick = time.perf_counter()
         self.progress.start(self._tick, self.step_count)
         n_steps = int(n_steps)
+        step = self._step
         try:
             for i in range(n_steps):
-                if not self._step(last=i == n_steps - 1, stop_if_dt_changes=_until_dt_changes):
+                if not step(i == n_steps - 1, _until_dt_changes):
                     break
         finally:
             self.system.clock.t = self.t
@@ -136,7 +137,7 @@ class Simulation:
         if rest > 1e-9 * self.dt:
             self._tick = time.perf_counter()
             try:
-                self._step(last=True, stop_if_dt_changes=False, dt=rest)
+                self._step(True, False, dt=rest)
             finally:
                 self.system.clock.t = self.t
                 self.wall += time.perf_counter() - self._tick
@@ -145,29 +146,33 @@ class Simulation:
         """One step of the loop; False if it stopped before stepping because Δt changed.
 
         ``dt`` shorter than Δt: the last step to an end time between two steps (not adapted)."""
-        control = self.control
+        control, guard = self.control, self.guard
         t = control.time(self.step_count)
         self.system.clock.t = t
-        if dt is not None:
-            if control.in_layer(t):
-                control.layer_step(dt)
+        try:
+            if dt is not None:
+                if control.in_layer(t):
+                    control.layer_step(dt)
+                else:
+                    self.integrator.step(dt)
+                control.shift_origin(t + dt, self.step_count + 1)
+            elif control.in_layer(t):
+                control.layer_step()
             else:
-                self._step_integrator(dt)
-            control.shift_origin(t + dt, self.step_count + 1)
-        elif control.in_layer(t):
-            control.layer_step()
-        else:
-            if control.adapt_due(self.step_count):
-                if self.guard.kept_step != self.step_count:  # adapt from a checked state only
-                    self._check()
-                if control.adapt(self.step_count) and stop_if_dt_changes:
-                    return False  # advance_to recounts the steps left with the new dt
-            self._step_integrator(control.dt)
+                if control.adapt_due(self.step_count):
+                    if guard.kept_step != self.step_count:  # adapt from a checked state only
+                        self._check()
+                    if control.adapt(self.step_count) and stop_if_dt_changes:
+                        return False  # advance_to recounts the steps left with the new dt
+                self.integrator.step(control.dt)
+        except NewtonFailure as exc:  # raised on every rank together (its norms are global)
+            self.step_count += 1
+            self._fail(str(exc))
         self.step_count += 1
         self.steps_run += 1
         checkpoint_due = self.checkpoints.due(self.step_count)
         signum = self.interrupts.agreed(self.step_count)
-        if self.guard.due(self.step_count) or last or checkpoint_due or signum:
+        if guard.due(self.step_count) or last or checkpoint_due or signum:
             self._check()  # nothing unchecked is ever written or handed back
         if checkpoint_due:
             with self._not_stepping():
@@ -177,13 +182,6 @@ class Simulation:
         if self.progress.every:
             self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
         return True
-
-    def _step_integrator(self, dt):
-        try:
-            self.integrator.step(dt)
-        except NewtonFailure as exc:  # raised on every rank together (its norms are global)
-            self.step_count += 1
-            self._fail(str(exc))
 
     def _check(self):
         problem = self.guard.check(self.step_count)
