@@ -142,3 +142,17 @@ def assemble_matrix_into(A, compiled_form):
     dolfinx.fem.petsc.assemble_matrix(A, compiled_form)
     A.assemble()
     return A
+
+
+# The XInclude namespace of dolfinx's XDMF files: "http://www.w3.org/2001/XInclude" in 0.5,
+# "https://www.w3.org/2001/XInclude" in 0.9 (both are read; the file's own is written back).
+XINCLUDE_NAMESPACES = ("http://www.w3.org/2001/XInclude", "https://www.w3.org/2001/XInclude")
+
+
+def xinclude_namespace(root):
+    """The XInclude namespace an XDMF tree written by dolfinx uses (0.5's if it has no include)."""
+    for element in root.iter():
+        for ns in XINCLUDE_NAMESPACES:
+            if element.tag == f"{{{ns}}}include":
+                return ns
+    return XINCLUDE_NAMESPACES[0]

@@ -13,10 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "demos" / "radial_relaxation.py"
 ENV = dict(os.environ, PYTHONUNBUFFERED="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+# Open MPI 5's mpirun (prterun) kills its ranks at once when it is signalled (measured in Debian 13: a rank's
+# SIGTERM handler never runs); Open MPI 4's forwards SIGTERM and kills them one second later.
+OPEN_MPI_5 = "Open MPI v5" in MPI.Get_library_version()
 
 
 def start(args, nproc=1):
@@ -70,6 +74,7 @@ def test_signal_serial_writes_a_checkpoint_and_exits_with_its_status(tmp_path, s
     assert_checkpoint(ck, signal.Signals(sig).name, err)
 
 
+@pytest.mark.skipif(OPEN_MPI_5, reason="Open MPI 5's mpirun kills its ranks without a signal they can handle")
 def test_sigterm_to_mpirun_stops_every_rank_with_a_checkpoint(tmp_path):
     """mpirun forwards the signal to its ranks as SIGTERM and kills them one second later: they
     agree on the step, write the checkpoint and exit before that (mpirun itself then exits 1)."""

@@ -64,7 +64,8 @@ def errors(r):
     """Our lines on stderr (mpirun's own notice of a non-zero exit left out)."""
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith(("-----", "mca_"))]
     mpirun = ("Primary job", "a non-zero exit code", "mpirun detected", "the job to be terminated",
-              "Process name", "Exit code", "The first process")
+              "Process name", "Exit code", "The first process", "prterun detected",
+              "/opal/mca/", "reachable pairing")  # Open MPI 5's own notices and transport warnings
     return [ln for ln in lines if not any(m in ln for m in mpirun)]
 
 

@@ -47,16 +47,15 @@ import numpy as np
 from dolfinx import fem
 from dolfinx.io import XDMFFile
 
-from ..errors import ParameterError
+from .. import compat
+from ..errors import ParameterError, first_error, raise_together
 from ..structures import Curve, Network
-from ..errors import first_error, raise_together
 from .files import FileWriteError, room_for, save_bytes_atomic, write_error
 
 __all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
 
 _TIME_TOL = 1e-9        # relative: snapshots this close in time are the same snapshot
 _MARGIN = 1 << 16       # bytes a write needs beyond its data: HDF5's metadata, the .xdmf text
-_XI = "http://www.w3.org/2001/XInclude"
 _MESH_XPOINTER = "xpointer(/Xdmf/Domain/Grid[@GridType='Uniform'][1]/*[self::Topology or self::Geometry])"
 
 
@@ -146,9 +145,10 @@ def _continue_series(old_xdmf, new_xdmf, t_start, t_first):
     """
     import h5py
 
-    ET.register_namespace("xi", _XI)
-    old_domain = ET.parse(old_xdmf).getroot().find("Domain")
     tree = ET.parse(new_xdmf)
+    xi = compat.xinclude_namespace(tree.getroot())  # dolfinx 0.5 and 0.9 write different ones (compat)
+    ET.register_namespace("xi", xi)  # written back with the file's own prefix and namespace
+    old_domain = ET.parse(old_xdmf).getroot().find("Domain")
     new_domain = tree.getroot().find("Domain")
     old_mesh = next(g for g in old_domain.findall("Grid") if g.get("GridType") == "Uniform")
     mesh_parts = [e for e in old_mesh if e.tag in ("Topology", "Geometry")]
@@ -184,7 +184,7 @@ def _continue_series(old_xdmf, new_xdmf, t_start, t_first):
                         continue
                     grid = copy.deepcopy(grid)
                     for i, child in enumerate(list(grid)):
-                        if child.tag == f"{{{_XI}}}include":  # the earlier file's mesh, written out here
+                        if child.tag in {f"{{{ns}}}include" for ns in compat.XINCLUDE_NAMESPACES}:  # the earlier mesh
                             grid.remove(child)
                             for j, part in enumerate(mesh_parts):
                                 grid.insert(i + j, copy.deepcopy(part))
@@ -196,7 +196,7 @@ def _continue_series(old_xdmf, new_xdmf, t_start, t_first):
                         position = list(grid).index(parts[0])
                         for part in parts:
                             grid.remove(part)
-                        grid.insert(position, ET.Element(f"{{{_XI}}}include", {"xpointer": _MESH_XPOINTER}))
+                        grid.insert(position, ET.Element(f"{{{xi}}}include", {"xpointer": _MESH_XPOINTER}))
                     kept.append(grid)
                 target = next((g for g in new_domain.findall("Grid") if g.get("Name") == collection.get("Name")
                                and g.get("CollectionType") == "Temporal"), None)
