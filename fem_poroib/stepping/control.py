@@ -89,8 +89,8 @@ class StepControl:
             return False
         t = self.time(step)
         self.changes.append((t, self.dt, new))
-        self.t0, self.n0, self.dt = t, step, new
-        self.adapt_steps = self._steps(self.adapt_time)
+        self.dt = new
+        self.shift_origin(t, step)
         return True
 
     # --- the initial layer ----------------------------------------------------------------------

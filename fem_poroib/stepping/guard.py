@@ -79,7 +79,7 @@ class Guard:
 
     def keep(self, step):
         """Take the current state as the last good one, at ``step``."""
-        for saved, current in zip(self.kept, self.system.state_arrays()):
+        for saved, current in zip(self._kept_flat, self._flat):
             saved[:] = current
         self.kept_step = step
 

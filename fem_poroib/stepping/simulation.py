@@ -114,17 +114,13 @@ class Simulation:
     # --- stepping -----------------------------------------------------------------------------
     def advance(self, n_steps, _until_dt_changes=False):
         """Take ``n_steps`` steps (with ``_until_dt_changes``, stop early where the adapted Δt changes)."""
-        self._tick = time.perf_counter()
-        self.progress.start(self._tick, self.step_count)
         n_steps = int(n_steps)
         step = self._step
-        try:
+        with self._stepping():
+            self.progress.start(self._tick, self.step_count)
             for i in range(n_steps):
                 if not step(i == n_steps - 1, _until_dt_changes):
                     break
-        finally:
-            self.system.clock.t = self.t
-            self.wall += time.perf_counter() - self._tick
 
     def advance_to(self, t_target):
         """Step to ``t_target`` exactly: whole steps of Δt, then one shorter step for what is left
@@ -135,12 +131,8 @@ class Simulation:
             self.advance(max(1, math.floor((t_target - self.t) / self.dt + 1e-9)), _until_dt_changes=True)
         rest = t_target - self.t
         if rest > 1e-9 * self.dt:
-            self._tick = time.perf_counter()
-            try:
+            with self._stepping():
                 self._step(True, False, dt=rest)
-            finally:
-                self.system.clock.t = self.t
-                self.wall += time.perf_counter() - self._tick
 
     def _step(self, last, stop_if_dt_changes, dt=None):
         """One step of the loop; False if it stopped before stepping because Δt changed.
@@ -187,6 +179,16 @@ class Simulation:
         problem = self.guard.check(self.step_count)
         if problem is not None:
             self._fail(problem)
+
+    @contextlib.contextmanager
+    def _stepping(self):
+        """Time spent in this block is added to ``wall``; the clock is left at the run's time."""
+        self._tick = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.system.clock.t = self.t
+            self.wall += time.perf_counter() - self._tick
 
     @contextlib.contextmanager
     def _not_stepping(self):
