@@ -13,7 +13,7 @@ import numpy as np
 from mpi4py import MPI
 
 from . import meshes
-from .errors import check
+from .errors import check, is_real
 from .fluid import FluidCoupling
 from .fluid.kernels import DEFAULT_KERNEL
 from .forces import elastic_force
@@ -36,9 +36,11 @@ def center(dim):
     return np.asarray(CENTER if dim == 2 else CENTER_3D)
 
 
-def network(problem, h, comm=MPI.COMM_WORLD, mesh=None):
+def network(problem, h, comm=MPI.COMM_WORLD, mesh=None, turn=0.0):
     """The disk or ball of ``problem`` meshed by gmsh with edge ``h`` (or read from the file ``mesh``),
-    displaced by its initial state q(s, 0) = a (s − c)."""
+    displaced by its initial state q(s, 0) = a (s − c), then turned rigidly about its centre by the
+    angle ``turn`` (radians, 2-D only; 0 in the paper: a seeded rotation for App. B's torque test)."""
+    check(is_real(turn) and (turn == 0 or problem.dim == 2), "turn", "must be a finite angle (2-D only)", turn)
     dim = problem.dim
     if mesh is not None:  # a mesh of the same disk or ball from elsewhere (any file meshio reads, or a .geo)
         msh = meshes.load(comm, mesh, gdim=dim)
@@ -50,7 +52,12 @@ def network(problem, h, comm=MPI.COMM_WORLD, mesh=None):
     c = center(dim)
     if mesh is not None:
         check_same_domain(net, problem, c, mesh)
-    net.set_displacement(lambda s: problem.a * (s - c))  # q(r, 0) = a r, radially
+    if turn == 0:
+        net.set_displacement(lambda s: problem.a * (s - c))  # q(r, 0) = a r, radially
+    else:
+        cos, sin = np.cos(turn), np.sin(turn)
+        turned = np.array([[cos, sin], [-sin, cos]])  # row vectors: x @ turned = R(turn) x
+        net.set_displacement(lambda s: (1 + problem.a) * (s - c) @ turned - (s - c))
     return net
 
 
@@ -69,11 +76,14 @@ def check_same_domain(net, problem, c, mesh):
 
 
 def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=None, mu=MU_FLUID, mesh=None,
-          comm=MPI.COMM_WORLD, fft="auto", grid="auto", integrator="explicit-euler", coupling="lagged", **run):
+          comm=MPI.COMM_WORLD, fft="auto", grid="auto", integrator="explicit-euler", coupling="lagged", turn=0.0,
+          fluid=True, **run):
     """The run: (Simulation, problem) on an N-point grid with a mesh of edge 1/N.
 
     ``model`` is an elasticity model of :data:`fem_poroib.forces.ELASTICITY_MODELS`, ``coupling`` how an
-    implicit ``integrator`` treats the fluid; ``run`` holds the other
+    implicit ``integrator`` treats the fluid, ``turn`` a rigid turn of the initial disk (:func:`network`);
+    ``fluid=False`` leaves the fluid out (the network moves through its drag alone, dX/dt = F/ξ; the
+    grid then only sets the mesh edge 1/N); ``run`` holds the other
     :class:`~fem_poroib.stepping.Simulation` keywords (``t_end``, checkpoints, ``failure_path``, ...).
     """
     problem = problem or RadialProblem()
@@ -81,10 +91,11 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     top = MAX_N if dim == 2 else MAX_N_3D
     check(isinstance(N, int) and 16 <= N <= top and N % 2 == 0, "N",
           f"grid size must be an even integer in [16, {top}] in {dim}-D", N)
-    net = network(problem, 1.0 / N, comm, mesh)
+    net = network(problem, 1.0 / N, comm, mesh, turn)
     force = elastic_force(model, net, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft, layout=grid)
-    system = PoroelasticSystem(net, [force], xi=problem.xi, fluid=fluid)
+    if fluid:
+        fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft, layout=grid)
+    system = PoroelasticSystem(net, [force], xi=problem.xi, fluid=fluid or None)
     stepper = get_integrator(integrator)
     if stepper.implicit:  # how the implicit ones treat the fluid
         stepper = stepper(system, coupling=coupling)

@@ -16,6 +16,7 @@ W(A) is too and the one-point quadrature rule used by default integrates any W(A
 
 from types import SimpleNamespace
 
+import numpy as np
 import ufl
 from dolfinx import fem
 from mpi4py import MPI
@@ -43,6 +44,7 @@ class EnergyForce:
         self.force_form = compat.form(self.force_ufl)
         self._energy_form = None
         self._stiffness_form = None
+        self._curvature = None  # (direction Function, compiled v·(d²E/dq²)·v), made on first use
         self._work = fem.Function(network.V)
         self._array = self._work.x.array
         d = network.dim
@@ -68,6 +70,24 @@ class EnergyForce:
             du = ufl.TrialFunction(self.network.V)
             self._stiffness_form = compat.form(-ufl.derivative(self.force_ufl, self.network.q, du))
         return self._stiffness_form
+
+    def second_variation(self, direction):
+        """vᵀ (d²E/dq²) v for a direction v of the owned nodes, (n_owned, d) (collective).
+
+        The energy's curvature d²/dt² E[q + t v] at t = 0 along the straight line through the
+        current state, assembled from the second UFL derivative of the energy in the direction v
+        (one scalar form, compiled on first use; no matrix is built).
+        """
+        if self._curvature is None:
+            v = fem.Function(self.network.V)
+            q = self.network.q
+            self._curvature = v, compat.form(ufl.derivative(ufl.derivative(self.energy_ufl, q, v), q, v))
+        v, curvature_form = self._curvature
+        net = self.network
+        v.x.array[: net.n_owned * net.dim] = np.asarray(direction, dtype=float).reshape(-1)
+        v.x.scatter_forward()
+        local = fem.assemble_scalar(curvature_form)
+        return net.comm.allreduce(local, op=MPI.SUM)
 
     def fingerprint(self):
         """What fixes this force's meaning (compared when a run restarts): the energy form's UFL signature."""
