@@ -228,6 +228,7 @@ def run_one(model, N, t_end, seed, held, fluid, every, comm):
         "rate_held_mode": None if fastest is None else fastest * gain,
         "q_theta_relative_end": h["q_theta"][-1] / (EXPANSION * problem.R),
         "q_theta_relative_max": max(h["q_theta"]) / (EXPANSION * problem.R),
+        "t_q_theta_10_percent": next((t for t, q in zip(h["t"], h["q_theta"]) if q >= 0.1 * EXPANSION * problem.R), None),
         "relaxation_rate": 0.0 if held else -_slope(t[late], np.log(np.array(h["beta"])[late])),
         "history": h,
     }
@@ -329,7 +330,8 @@ def main(argv=None):
                 + ("" if r["rate_held_mode"] is None else f", fastest held mode {r['rate_held_mode']:.4f}")
                 + f"), relaxation rate {r['relaxation_rate']:.3f}, "
                 f"max |q_theta| {r['q_theta_relative_end']:.2e} at the end, {r['q_theta_relative_max']:.2e} over the run "
-                "(of the initial radial displacement)")
+                "(of the initial radial displacement)"
+                + ("" if r["t_q_theta_10_percent"] is None else f"; 10% at t = {r['t_q_theta_10_percent']:.3f}"))
     if comm.rank == 0:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
