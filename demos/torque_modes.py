@@ -29,8 +29,10 @@
 # the network through the system's own spread, Stokes solve and interpolation).  With the drag
 # alone the linear force −Kq has no component along e_z × (s − c), so ε = Σ w (e_z × s')·q / Σ w|s'|²
 # (q_θ = ε r for a rigid turn) is conserved exactly: φ ≈ ε/α grows only because α falls, by a factor
-# α₀ = 1.25 at most over the whole relaxation.  Only if the expansion is held does (2) act for
-# long.  This demo computes (1)–(2) at the expanded state, then runs, for each model, the free
+# α₀ = 1.25 at most over the whole relaxation; the fluid's ~1% share of m turns ε itself, a little.
+# Only if the expansion is held does (2) act for long, and then the rigid turn is a trial vector
+# only: the linear forces of a uniform strain sit on the boundary nodes, and the fastest held mode
+# (`held_rate`, from the held Hessian) turns the rim ahead of the centre, ~15% faster.  This demo computes (1)–(2) at the expanded state, then runs, for each model, the free
 # relaxation with a seeded turn (q_θ = `seed` × the radial displacement) and a run with the
 # expansion held: after every step each node is put back at its initial distance from the centre
 # (a projection: the nodes move only along circles, the radial part of the motion is removed).
