@@ -1,6 +1,6 @@
 """Time-step study of the blebbing cell: is the pressure-drop curve converged in Δt?
 
-Problem: `demos/bleb.py --model M` (paper Sec. 4.1, Table 1).  For each Δt given, the run is
+Problem: `demos/bleb.py --model M --reading R` (paper Sec. 4.1, Table 1).  For each Δt given, the run is
 repeated with Δt/2, and the largest difference between the two normalised front-minus-rear
 pressure curves (Fig. 8) is reported as a fraction of the curve's maximum; the issue's criterion
 is 1%.  A Δt that blows up is reported as unstable.  Each run is a separate process; the Δt
@@ -21,9 +21,9 @@ from demo_runs import halving, run_demo, save_rows  # noqa: E402  (it puts the p
 from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 
 
-def run(model, dt, t_end, sample, folder, sets=()):
-    return run_demo("bleb.py", ["--model", model, "--dt", repr(dt), "--t-end", repr(t_end), "--sample", repr(sample),
-                                "--out", Path(folder) / f"{dt:g}", "--progress", "0", *[f"--set={s}" for s in sets]],
+def run(model, reading, dt, t_end, sample, folder, sets=()):
+    return run_demo("bleb.py", ["--model", model, "--reading", reading, "--dt", repr(dt), "--t-end", repr(t_end),
+                                "--sample", repr(sample), "--out", Path(folder) / f"{dt:g}", "--progress", "0", *[f"--set={s}" for s in sets]],
                     Path(folder) / f"{model}_{dt:g}.json")
 
 
@@ -32,15 +32,16 @@ def compare(a, b):
     da, db = np.array(a["history"]["pressure_drop"]), np.array(b["history"]["pressure_drop"])
     return dict(max_difference_of_max=float(np.abs(da - db).max() / np.abs(db).max()),
                 wall_s=a["wall_s"], wall_half_s=b["wall_s"], peak_delay_s=a["peak_delay_s"],
-                pressure_jump_drop_percent=a["pressure_jump_drop_percent"])
+                pressure_jump_change_percent=a["pressure_jump_change_percent"])
 
 
 def main(argv=None):
     parser = ArgumentParser(prog="bleb_dt.py", description=__doc__.splitlines()[0])
     parser.add_argument("--model", choices=("viscous", "poroelastic"), default="viscous")
+    parser.add_argument("--reading", choices=("per-point", "literal"), default="per-point")
     parser.add_argument("--dt", type=float, nargs="+", required=True)
     parser.add_argument("--t-end", dest="t_end", type=float, default=20.0)
-    parser.add_argument("--sample", type=float, default=0.05)
+    parser.add_argument("--sample", type=float, default=0.01)
     parser.add_argument("--json", default=None)
     parser.add_argument("--keep", default=None, help="keep each run's JSON summary (with its history) in this folder")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="run Δt and Δt/2 side by side (2)")
@@ -52,9 +53,9 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.keep or scratch
         Path(folder).mkdir(parents=True, exist_ok=True)
-        rows = halving(args.dt, args.jobs, lambda d: run(args.model, d, args.t_end, args.sample, folder, args.set),
-                       compare)
-    save_rows(args.json, rows, model=args.model, t_end=args.t_end)
+        rows = halving(args.dt, args.jobs,
+                       lambda d: run(args.model, args.reading, d, args.t_end, args.sample, folder, args.set), compare)
+    save_rows(args.json, rows, model=args.model, reading=args.reading, t_end=args.t_end)
     return 0
 
 

@@ -7,23 +7,24 @@
 # there, the pressure drops locally and cytosol flows into a bleb.  In the poroelastic model a
 # spring network (the cytoskeleton, eqs. 57–63) fills the cortex and is tied to it.
 #
-# The scenes are data: `demos/bleb_viscous.toml` and `demos/bleb_poroelastic.toml`; this script
-# loads one, builds exactly what it lists, and records
+# Table 1 can be read two ways, and the scenes hold both (their comments give the derivations):
 #
-# * the pressure jump across the membrane, p_in − p_out (p_in: mean pressure within 5 µm of the
-#   centre, p_out: mean beyond 13 µm), over time;
-# * the front-minus-rear pressure difference p(c + 7 µm x̂) − p(c − 7 µm x̂), normalised by its
-#   largest magnitude over the run (Fig. 8), and the time of its peak;
-# * the bleb height (largest distance of the membrane from the centre within |θ| < π/4, minus
-#   its initial radius) and the area the membrane encloses (conserved by an IB membrane);
-# * snapshots of the membrane, the cortex and the pressure (Fig. 7);
+# * **per point** (`demos/bleb_{viscous,poroelastic}_per_point.toml`, the default): the curve
+#   stiffnesses k are Table 1's divided by the squared point spacing, k_mem = 4/Δs² = 72.2 and
+#   k_cortex = 100/Δs² = 1806 pN/µm.  This reading reproduces the paper: a steady viscous bleb
+#   and a pressure peak that comes later in the poroelastic cell;
+# * **literal** (`demos/bleb_*_literal.toml`, `--reading literal`): k_mem = 4, k_cortex = 100
+#   pN/µm as printed.  The viscous bleb never stops (`demos/bleb_balance.py` says why).
 #
-# and with `--output DIR`, every `--output-every` seconds of simulated time, ParaView files: the
-# velocity and the pressure on the grid (`fluid.pvd`, VTK ImageData), each curve as a polyline
-# coloured by its stretch (`membrane.pvd`, `cortex.pvd`) and the cytoskeleton's displacement
-# (`cytoskeleton.xdmf`).
+# The script loads one scene, builds exactly what it lists, and records the measures described
+# under "Measurements" below, a figure like Figs. 7–8 (pressure, membrane and cortex at t = 0, 1,
+# 5 and 20 s; the normalised front−rear difference with the first 3.5 s enlarged), a JSON summary
+# with the whole history, and with `--output DIR`, every `--output-every` seconds of simulated
+# time, ParaView files: the velocity and the pressure on the grid (`fluid.pvd`, VTK ImageData),
+# each curve as a polyline coloured by its stretch (`membrane.pvd`, `cortex.pvd`) and the
+# cytoskeleton's displacement (`cytoskeleton.xdmf`).
 #
-#     python3 demos/bleb.py --model poroelastic [--t-end 20] [--json out/bleb.json] [--out out/bleb]
+#     python3 demos/bleb.py --model poroelastic [--reading per-point|literal] [--t-end 20] [--json out/bleb.json]
 
 # +
 import math
@@ -44,7 +45,9 @@ from fem_poroib.scene import build, load_scene
 from fem_poroib.structures import Curve
 
 HERE = Path(__file__).resolve().parent
-SCENES = {"viscous": HERE / "bleb_viscous.toml", "poroelastic": HERE / "bleb_poroelastic.toml"}
+MODELS = ("viscous", "poroelastic")
+READINGS = ("per-point", "literal")  # of Table 1's curve stiffnesses: see the scene files
+SCENES = {(m, r): HERE / f"bleb_{m}_{r.replace('-', '_')}.toml" for m in MODELS for r in READINGS}
 CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a failed check goes back to the last good one)
 PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 # -
@@ -54,16 +57,18 @@ PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 # The scene file lists everything the run contains; `build` makes it, and the run is its
 # system stepped with the scene's integrator.  `setup` is what a test or a notebook calls:
 #
-#     built, sim, recorder = setup("viscous", t_end=0.2)
+#     built, sim, recorder = setup("viscous", "per-point", t_end=0.2)
 #     sim.advance_to(0.1); recorder.sample(sim.t)
 
 
 # +
-def setup(model="poroelastic", sets=(), integrator=None, t_end=None, dt=None, comm=MPI.COMM_WORLD, **run):
-    """The scene ``model`` with the ``--set`` changes ``sets`` (and ``integrator``), built:
-    (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
+def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_end=None, dt=None,
+          comm=MPI.COMM_WORLD, **run):
+    """The scene of ``model`` under Table 1's ``reading`` with the ``--set`` changes ``sets`` (and
+    ``integrator``), built: (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
     further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
-    scene = load_scene(SCENES[model], scene_changes(sets, integrator))
+    check((model, reading) in SCENES, "model", f"must be one of {MODELS} read {READINGS}", (model, reading))
+    scene = load_scene(SCENES[model, reading], scene_changes(sets, integrator))
     t_end = final_time(scene.time.t_end if t_end is None else t_end)
     dt = scene.time.dt if dt is None else dt
     if dt is not None:
@@ -76,11 +81,76 @@ def setup(model="poroelastic", sets=(), integrator=None, t_end=None, dt=None, co
 # -
 
 # ## Measurements
-
+#
+# Every measure follows the cell as it moves and changes shape, so that it means the same at every
+# time:
+#
+# * the **pressure jump**: the mean pressure at the grid nodes inside the cortex and at least 2h
+#   from either curve, minus the mean at the nodes outside the membrane and at least 2h from it
+#   (the delta function smears each curve's jump over 2h on each side);
+# * the **front−rear difference** p(c + 7 µm x̂) − p(c − 7 µm x̂) at the two fixed points of
+#   Fig. 7b (c the cell's initial centre), normalised by its largest magnitude (Fig. 8);
+# * the **neck**: the two membrane points still linked beside the cut (at θ = ±0.2236 rad with
+#   267 points); its width, and the **bleb tip**, the height of the free membrane above the neck:
+#   the largest distance of a free point from the neck's chord, outwards (0.25 µm at t = 0, the
+#   height of the arc over its chord);
+# * the **areas** inside the cortex and inside the membrane (an impermeable IB membrane keeps its
+#   area while its points are close enough together), and the longest free membrane segment
+#   against the grid spacing h: when the membrane loses more than 0.5% of its area the run
+#   reports the **leak onset**, and the figures up to it.
 
 # +
+LEAK = 0.5  # % of the membrane's area lost that marks the onset of leak
+STEADY_OVER = 1.0  # s: the tip's growth rate at the end is measured over this last stretch
+
+
+def inside_polygon(points, polygon):
+    """Whether each of the (P, 2) ``points`` lies inside the closed (M, 2) ``polygon``."""
+    from matplotlib.path import Path  # no drawing: the point-in-polygon test only
+
+    return Path(polygon).contains_points(points)
+
+
+def distance_to_curve(points, curve):
+    """The distance from each point to the closed polyline ``curve`` (its segments, not just its points)."""
+    a, b = curve, np.roll(curve, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("pmk,mk->pm", points[:, None, :] - a[None], ab) / np.einsum("mk,mk->m", ab, ab), 0, 1)
+    nearest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((points[:, None, :] - nearest) ** 2).sum(axis=2)).min(axis=1)
+
+
+def far_from(points, curve, r):
+    """Whether each point is at least ``r`` from the closed polyline ``curve``: the distance to the
+    nearest curve point decides, except within half the longest segment of r, where the segments do."""
+    from scipy.spatial import cKDTree
+
+    near_point, _ = cKDTree(curve).query(points)
+    half = 0.5 * float(np.linalg.norm(np.roll(curve, -1, axis=0) - curve, axis=1).max())
+    far = near_point >= r
+    unsure = np.flatnonzero(far & (near_point < r + half))
+    far[unsure] = distance_to_curve(points[unsure], curve) >= r
+    return far
+
+
+def cut_of(built):
+    """The membrane's free points (links cut) and the two linked points beside the cut: (free, neck)."""
+    membrane = built.structures["membrane"]
+    specs = [s for s in built.scene.links if s.remove_sector > 0 and "membrane" in (s.a, s.b)]
+    check(len(specs) == 1 and specs[0].pairing == "index", "links",
+          "the bleb demo needs one membrane link table with remove_sector > 0 and pairing = \"index\"")
+    spec = specs[0]
+    other = built.structures[spec.b if spec.a == "membrane" else spec.a]
+    side = built.structures[spec.a]  # the side whose reference angle decides the cut (as scene.build does)
+    theta = np.arctan2(side.s[:, 1] - side.center_ref[1], side.s[:, 0] - side.center_ref[0])
+    free = np.flatnonzero(np.abs(theta) < spec.remove_sector)
+    check(free.size > 0 and other.n == membrane.n and np.all(np.diff(free) == 1), "links.remove_sector",
+          "must cut one run of consecutive membrane points", spec.remove_sector)
+    return free, np.array([(free[0] - 1) % membrane.n, (free[-1] + 1) % membrane.n])
+
+
 class Recorder:
-    """Pressure jump, front-rear pressure difference, bleb height and membrane area over time."""
+    """The measures above over time (rank 0 and every rank alike: the curves and the grid are replicated)."""
 
     def __init__(self, built):
         self.built = built
@@ -88,17 +158,15 @@ class Recorder:
         grid = system.fluid.grid
         check(system.fluid.layout == "replicated", "fluid.layout",
               "the bleb demo measures the pressure over the whole grid: use the replicated grid", system.fluid.layout)
-        self.membrane = built.structures["membrane"]
+        self.membrane, self.cortex = built.structures["membrane"], built.structures["cortex"]
         self.center = self.membrane.center_ref.copy()
-        x = grid.coordinates(mesh=True)
-        r = np.hypot(x[0] - self.center[0], x[1] - self.center[1])
-        r0 = float(np.linalg.norm(self.membrane.s[0] - self.center))
-        self.inside, self.outside = r < 0.5 * r0, r > 1.3 * r0
-        self.r0 = r0
-        self.front_sector = np.abs(self.membrane.theta) < math.pi / 4
+        self.h = grid.h
+        self.nodes = np.stack([c.ravel() for c in grid.coordinates(mesh=True)], axis=1)
+        self.free, self.neck = cut_of(built)
         self.probe = Transfer(grid, system.fluid.transfer.kernel)
         self.probe.set_points(np.array([self.center + [PROBE, 0.0], self.center - [PROBE, 0.0]]))
         self.area0 = self.membrane.enclosed_area()
+        self.cortex_area0 = self.cortex.enclosed_area()
         self.rows = []
         self.snapshots = []  # (t, pressure, {curve: points}) for the figure
 
@@ -106,29 +174,60 @@ class Recorder:
         curves = {name: self.built.structures[name].X.copy() for name in ("membrane", "cortex")}
         self.snapshots.append((t, p.copy(), curves))
 
+    def regions(self):
+        """Grid nodes inside the cortex and outside the membrane, each at least 2h from both curves."""
+        membrane, cortex = self.membrane.X, self.cortex.X
+        far = far_from(self.nodes, membrane, 2 * self.h) & far_from(self.nodes, cortex, 2 * self.h)
+        return far & inside_polygon(self.nodes, cortex), far & ~inside_polygon(self.nodes, membrane)
+
     def sample(self, t):
         u, p = self.built.system.pressure()
-        jump = float(p[self.inside].mean() - p[self.outside].mean())
+        inside, outside = self.regions()
+        flat = p.ravel()
+        jump = float(flat[inside].mean() - flat[outside].mean())
         front, rear = self.probe.interpolate(np.stack([p, p]))[:, 0]
-        rel = self.membrane.X - self.center
-        height = float(np.hypot(rel[self.front_sector, 0], rel[self.front_sector, 1]).max() - self.r0)
-        area = self.membrane.enclosed_area()
-        self.rows.append((t, jump, float(front - rear), height, 100 * (area - self.area0) / self.area0))
+        X = self.membrane.X
+        mid = X[self.neck].mean(axis=0)
+        across = X[self.neck[1]] - X[self.neck[0]]
+        neck = float(np.linalg.norm(across))
+        normal = np.array([across[1], -across[0]]) / neck
+        if np.dot(normal, mid - self.cortex.X.mean(axis=0)) < 0:
+            normal = -normal  # away from the cell body
+        tip = float(((X[self.free] - mid) @ normal).max())
+        chain = X[np.concatenate([[self.neck[0]], self.free, [self.neck[1]]])]
+        segment = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).max())
+        area = 100 * (self.membrane.enclosed_area() - self.area0) / self.area0
+        cortex_area = 100 * (self.cortex.enclosed_area() - self.cortex_area0) / self.cortex_area0
+        self.rows.append((t, jump, float(front - rear), tip, neck, area, cortex_area, segment / self.h))
         return u, p
 
     def summary(self):
-        t, jump, drop, height, area = (np.array(c) for c in zip(*self.rows))
+        t, jump, drop, tip, neck, area, cortex_area, segment = (np.array(c) for c in zip(*self.rows))
         peak = int(np.argmax(np.abs(drop)))
+        leaked = np.flatnonzero(np.abs(area) > LEAK)
+        onset = int(leaked[0]) if leaked.size else None
+        last = t >= t[-1] - STEADY_OVER - 1e-9
+        growth = float((tip[-1] - tip[last][0]) / (t[-1] - t[last][0])) if t[-1] > t[last][0] else float("nan")
+        biggest = float(np.abs(drop).max())
         return {
             "pressure_jump_initial": float(jump[0]), "pressure_jump_final": float(jump[-1]),
-            "pressure_jump_drop_percent": float(100 * (jump[0] - jump[-1]) / jump[0]),
+            "pressure_jump_change_percent": float(100 * (jump[-1] - jump[0]) / jump[0]),
             "peak_delay_s": float(t[peak]), "pressure_drop_peak": float(drop[peak]),
             "half_peak_s": float(t[np.argmax(np.abs(drop) >= 0.5 * abs(drop[peak]))]),  # rise to half the peak
-            "bleb_height_um": float(height[-1]), "area_change_percent": float(area[-1]),
-            "max_abs_area_change_percent": float(np.abs(area).max()),
+            "tip_initial_um": float(tip[0]), "tip_um": float(tip[-1]), "tip_growth_um_per_s": growth,
+            "neck_initial_um": float(neck[0]), "neck_um": float(neck[-1]),
+            "area_change_percent": float(area[-1]), "cortex_area_change_percent": float(cortex_area[-1]),
+            "max_free_segment_over_h": float(segment.max()),
+            "leak_onset_s": None if onset is None else float(t[onset]),
+            "before_leak": None if onset is None else {
+                "t": float(t[onset]), "pressure_jump": float(jump[onset]),
+                "pressure_jump_change_percent": float(100 * (jump[onset] - jump[0]) / jump[0]),
+                "tip_um": float(tip[onset]), "neck_um": float(neck[onset]),
+                "free_segment_over_h": float(segment[onset])},
             "history": {"t": t.tolist(), "pressure_jump": jump.tolist(), "pressure_drop": drop.tolist(),
-                        "pressure_drop_normalized": (drop / np.abs(drop).max()).tolist() if np.abs(drop).max() > 0
-                        else drop.tolist(), "bleb_height_um": height.tolist(), "area_change_percent": area.tolist()},
+                        "pressure_drop_normalized": (drop / biggest if biggest > 0 else drop).tolist(),
+                        "tip_um": tip.tolist(), "neck_um": neck.tolist(), "area_change_percent": area.tolist(),
+                        "cortex_area_change_percent": cortex_area.tolist(), "free_segment_over_h": segment.tolist()},
         }
 
 
@@ -138,8 +237,9 @@ class Recorder:
 
 
 # +
-def plot(recorder, grid, out, model):
-    """Pressure, membrane and cortex at the snapshot times (cf. Fig. 7) and the front−rear curve (Fig. 8)."""
+def plot(recorder, grid, path, title):
+    """Pressure, membrane and cortex at the snapshot times (cf. Fig. 7) and the front−rear curve with
+    the first 3.5 s enlarged (Fig. 8 and its inset), saved to ``path``."""
     import matplotlib  # here, not at the top: only rank 0 draws, and only at the end
 
     matplotlib.use("Agg")
@@ -156,13 +256,19 @@ def plot(recorder, grid, out, model):
         for (name, X), style in zip(curves.items(), ("k-", "g--")):
             axis.plot(np.append(X[:, 0], X[0, 0]), np.append(X[:, 1], X[0, 1]), style, lw=1, label=name)
         axis.plot([c[0] + PROBE, c[0] - PROBE], [c[1], c[1]], "ko", ms=3)
-        axis.set(title=f"{model}: t = {t:.3g} s", xlabel="µm")
+        axis.set(title=f"t = {t:.3g} s", xlabel="µm")
     ax[0].legend(fontsize=7, loc="upper left")
     fig.colorbar(im, ax=list(ax[:len(snaps)]), label="pressure (pN/µm²)", shrink=0.9)
     s = recorder.summary()["history"]
-    ax[-1].plot(s["t"], s["pressure_drop_normalized"])
-    ax[-1].set(xlabel="t (s)", ylabel="(p_front − p_rear) / max", title="front − rear (cf. Fig. 8)")
-    save_figure_atomic(fig, out / f"bleb_{model}.png", dpi=100)
+    tt, drop = np.array(s["t"]), np.array(s["pressure_drop_normalized"])
+    ax[-1].plot(tt, drop)
+    ax[-1].set(xlabel="t (s)", ylabel="(p_front − p_rear) / max |·|", title="front − rear (cf. Fig. 8)")
+    inset = ax[-1].inset_axes([0.45, 0.12, 0.5, 0.45])
+    early = tt <= 3.5
+    inset.plot(tt[early], drop[early])
+    inset.tick_params(labelsize=7)
+    fig.suptitle(title)
+    save_figure_atomic(fig, path, dpi=100)
 
 
 # -
@@ -173,10 +279,13 @@ def plot(recorder, grid, out, model):
 # +
 def parse(argv):
     parser = ArgumentParser(prog="bleb.py", description="the blebbing cell of Sec. 4.1")
-    add_scene_arguments(parser, SCENES, "poroelastic")
+    add_scene_arguments(parser, MODELS, "poroelastic")
+    parser.add_argument("--reading", choices=READINGS, default="per-point",
+                        help="Table 1's curve stiffnesses as printed (literal) or divided by the squared point "
+                             "spacing (per-point, the default: the reading that reproduces the paper)")
     parser.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (s; default: the scene's)")
     parser.add_argument("--dt", type=float, default=None, help="time step (s; default: the scene's)")
-    parser.add_argument("--sample", type=float, default=0.05, help="time between measurements (s)")
+    parser.add_argument("--sample", type=float, default=0.01, help="time between measurements (s)")
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_output_arguments(parser, "out/bleb", "fluid, curves, network")
     parser.add_argument("--output-every", dest="output_every", type=float, default=None,
@@ -194,15 +303,31 @@ def snapshot_every(output_every, sample):
     return every
 
 
+def report(summary):
+    """The run's findings in two lines: at the end, and up to the leak onset if the membrane leaked."""
+    s = summary
+    lines = [f"pressure jump {s['pressure_jump_initial']:.4g} -> {s['pressure_jump_final']:.4g} pN/µm² "
+             f"({s['pressure_jump_change_percent']:+.1f}%), front-rear peak at t = {s['peak_delay_s']:.3g} s, "
+             f"bleb tip {s['tip_um']:.3g} µm above the neck (growing {s['tip_growth_um_per_s']:.3g} µm/s), "
+             f"neck {s['neck_initial_um']:.3g} -> {s['neck_um']:.3g} µm, membrane area {s['area_change_percent']:+.3f}%"]
+    leak = s["before_leak"]
+    if leak:
+        lines.append(f"the membrane leaks from t = {leak['t']:.3g} s (area lost > {LEAK}%, free segments "
+                     f"{leak['free_segment_over_h']:.2g} h): up to then the jump changed "
+                     f"{leak['pressure_jump_change_percent']:+.1f}% and the tip reached {leak['tip_um']:.3g} µm; "
+                     "the figures after it measure a leaking membrane")
+    return lines
+
+
 def main(argv=None):
     quiet_logging()
     args = parse(argv)
     comm = MPI.COMM_WORLD
     say = printer(comm)
     out = check_outputs(args, comm)
-    built, sim, recorder = setup(args.model, args.set, args.integrator, args.t_end, args.dt, comm,
-                                 progress_every=args.progress,
-                                 failure_path=str(out / f"bleb_{args.model}.last_good.npz"))
+    stem = f"bleb_{args.model}_{args.reading.replace('-', '_')}"
+    built, sim, recorder = setup(args.model, args.reading, args.set, args.integrator, args.t_end, args.dt, comm,
+                                 progress_every=args.progress, failure_path=str(out / f"{stem}.last_good.npz"))
     t_end = sim.t_end
     within(args.sample, "sample", t_end, "t-end")
     every = snapshot_every(args.output_every, args.sample)
@@ -232,16 +357,16 @@ def main(argv=None):
             output.close()  # what was written so far stays readable
 
     summary = recorder.summary()
-    summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0),
+    summary.update(model=args.model, reading=args.reading, scene=str(SCENES[args.model, args.reading].name),
+                   **run_record(sim, time.perf_counter() - wall0),
                    stages=sim.integrator.stages or 1, ms_per_step=sim.ms_per_step())
-    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
-        f"pressure jump {summary['pressure_jump_initial']:.4g} -> {summary['pressure_jump_final']:.4g} "
-        f"({summary['pressure_jump_drop_percent']:.1f}% drop), pressure-drop peak at t = {summary['peak_delay_s']:.3g} s, "
-        f"bleb height {summary['bleb_height_um']:.3g} µm, membrane area change {summary['area_change_percent']:.3f}%")
+    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s)")
+    for line in report(summary):
+        say(line)
     if comm.rank == 0:
-        save_summary(args, out, f"bleb_{args.model}", summary)
-        plot(recorder, built.system.fluid.grid, out, args.model)
-        print(f"wrote {out}/bleb_{args.model}.json and .png")
+        save_summary(args, out, stem, summary)
+        plot(recorder, built.system.fluid.grid, out / f"{stem}.png", built.scene.name)
+        print(f"wrote {out}/{stem}.json and .png")
     return 0
 
 

@@ -34,12 +34,12 @@ def test_crawl_sensitivity_short(tmp_path):
 
 def test_bleb_studies_short(tmp_path):
     path = tmp_path / "dt.json"
-    bench("bleb_dt.py", "--model", "viscous", "--dt", "5e-4", "--t-end", "0.02", "--sample", "0.01", "--json", str(path))
+    bench("bleb_dt.py", "--model", "viscous", "--dt", "1e-4", "--t-end", "0.02", "--sample", "0.01", "--json", str(path))
     (row,) = json.loads(path.read_text())["rows"]
     assert row["stable"] and row["max_difference_of_max"] < 0.01
-    out = bench("bleb_sensitivity.py", "--model", "viscous", "--t-end", "0.02", "--only", "Table 1 (our reading)",
-                "k_attach cortex/mem x 2")
-    assert out.count("| Table 1 (our reading) |") == 1 and "| k_attach cortex/mem x 2 |" in out
+    out = bench("bleb_sensitivity.py", "--model", "viscous", "--reading", "literal", "--t-end", "0.02",
+                "--only", "Table 1", "k_attach cortex/mem x 2")
+    assert out.count("| Table 1 |") == 1 and "| k_attach cortex/mem x 2 |" in out and "viscous, literal" in out
 
 
 def test_stability_quick_predicts_the_measured_limit(tmp_path):

@@ -24,9 +24,9 @@ SHORT = {
     "torque.py": (["--N", "32", "--t-end", "0.01", "--out", "{out}"], "torque.json", "wrote "),
     "torque_modes.py": (["--N", "16", "--t-end", "0.02", "--hold-time", "0.02", "--out", "{out}"], "torque_modes.json",
                         "wrote "),
-    "bleb.py": (["--model", "viscous", "--t-end", "0.01", "--sample", "0.01", "--out", "{out}"], "bleb_viscous.json",
-                "wrote "),
-    "bleb_balance.py": ([], None, "the largest pressure jump a bleb can hold"),
+    "bleb.py": (["--model", "viscous", "--t-end", "0.01", "--sample", "0.01", "--out", "{out}"],
+                "bleb_viscous_per_point.json", "wrote "),
+    "bleb_balance.py": ([], None, "a steady bleb is possible"),
     "crawl.py": (["--model", "elastic", "--periods", "0.05", "--progress", "0", "--snapshots", "2", "--out", "{out}"],
                  "crawl_elastic.json", "wrote "),
     "ball_in_flow.py": (["--N", "16", "--t-end", "0.04", "--progress", "0", "--out", "{out}"], "ball_poroelastic.json",
@@ -64,9 +64,9 @@ def test_setup_returns_a_run_ready_to_step(demo):
     assert sim.step_count == 3 and sim.t > 0
 
 
-def test_bleb_balance_setup_loads_the_scene_and_its_largest_pressure():
-    scene, dp, a, l0 = load_script(DEMOS / "bleb_balance.py").setup(DEMOS / "bleb_viscous.toml")
-    assert scene.name and 0 < dp < 29.0 and 0 < a < l0
+def test_bleb_balance_setup_loads_the_scene_and_its_cut():
+    scene, cut = load_script(DEMOS / "bleb_balance.py").setup(DEMOS / "bleb_viscous_literal.toml")
+    assert scene.name and cut.k_cortex == 100.0 and 0 < cut.neck0 < cut.free_length
 
 
 @pytest.mark.parametrize("nproc", [1, 2])

@@ -118,7 +118,7 @@ def test_blow_up_between_checks_is_never_reported_as_success(tmp_path):
     """The viscous bleb at 10x its stable step: the run stops with exit 3 and keeps its last good state;
     the final checkpoint is not written."""
     ck = tmp_path / "bleb.npz"
-    out = subprocess.run([sys.executable, "-m", "fem_poroib.cli", "run", str(ROOT / "demos" / "bleb_viscous.toml"),
+    out = subprocess.run([sys.executable, "-m", "fem_poroib.cli", "run", str(ROOT / "demos" / "bleb_viscous_per_point.toml"),
                           "--set", "time.dt=1e-2", "--t-end", "0.05", "--checkpoint", str(ck), "--progress", "0"],
                          capture_output=True, text=True, timeout=300, env=ENV)
     assert out.returncode == 3, out.stderr
@@ -213,9 +213,9 @@ def test_checkpoint_of_another_scene_is_refused(tmp_path):
     ck = tmp_path / "poro.npz"
     scenes = ROOT / "demos"
     run = [sys.executable, "-m", "fem_poroib.cli", "run", "--progress", "0"]
-    assert subprocess.run(run + [str(scenes / "bleb_poroelastic.toml"), "--t-end", "0.002", "--checkpoint", str(ck)],
+    assert subprocess.run(run + [str(scenes / "bleb_poroelastic_literal.toml"), "--t-end", "0.002", "--checkpoint", str(ck)],
                           capture_output=True, text=True, timeout=300, env=ENV).returncode == 0
-    out = subprocess.run(run + [str(scenes / "bleb_viscous.toml"), "--t-end", "0.004", "--restart", str(ck),
+    out = subprocess.run(run + [str(scenes / "bleb_viscous_literal.toml"), "--t-end", "0.004", "--restart", str(ck),
                                 "--checkpoint", str(tmp_path / "v.npz")],
                          capture_output=True, text=True, timeout=300, env=ENV)
     one_line_error(out, 2, "restart:")

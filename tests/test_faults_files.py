@@ -26,7 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 RADIAL = ROOT / "demos" / "radial_relaxation.py"
-BLEB = ROOT / "demos" / "bleb_viscous.toml"
+BLEB = ROOT / "demos" / "bleb_viscous_per_point.toml"
 FEM_POROIB = [sys.executable, "-m", "fem_poroib.cli"]
 SHORT = ["--N", "32", "--t-end", "0.02"]
 

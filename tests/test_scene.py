@@ -27,7 +27,8 @@ t_end = 0.01
 """
 
 
-@pytest.mark.parametrize("name", ["bleb_viscous.toml", "bleb_poroelastic.toml", "crawl_poroelastic.toml",
+@pytest.mark.parametrize("name", ["bleb_viscous_literal.toml", "bleb_poroelastic_literal.toml", "bleb_viscous_per_point.toml",
+                                  "bleb_poroelastic_per_point.toml", "crawl_poroelastic.toml",
                                   "crawl_elastic.toml"])
 def test_round_trip(tmp_path, name):
     scene = load_scene(DEMOS / name)
@@ -39,11 +40,11 @@ def test_round_trip(tmp_path, name):
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda t: t.replace("radius = 10.0", "radius = -10.0"), r"curves\.membrane\.radius: must be a finite number > 0 \(line 14\)"),
+        (lambda t: t.replace("radius = 10.0", "radius = -10.0"), r"curves\.membrane\.radius: must be a finite number > 0 \(line 24\)"),
         (lambda t: t.replace("points = 267\nmotion = \"fluid\"", "points = 267\nmotion = \"fluid\"\ncolour = 3", 1),
-         r"curves\.membrane\.colour: unknown key \(line 17\)"),
-        (lambda t: t.replace('b = "membrane"', 'b = "membrne"'), r"links\[0\]\.b: must name a structure .* \(line 28\)"),
-        (lambda t: t.replace("mu = 1.0 ", "mu = 0.0 "), r"fluid\.mu: must be a finite number > 0 \(line 10\)"),
+         r"curves\.membrane\.colour: unknown key \(line 27\)"),
+        (lambda t: t.replace('b = "membrane"', 'b = "membrne"'), r"links\[0\]\.b: must name a structure .* \(line 38\)"),
+        (lambda t: t.replace("mu = 1.0 ", "mu = 0.0 "), r"fluid\.mu: must be a finite number > 0 \(line 20\)"),
         (lambda t: t.replace("t_end = 20.0\n", ""), r"time\.t_end: missing"),
         (lambda t: t.replace("[fluid]", "[fluids]"), r"fluids: unknown key"),
         (lambda t: t.replace('motion = "fluid"', 'motion = "water"'), r"curves\.membrane\.motion: must be \"fluid\" or a drag"),
@@ -52,7 +53,7 @@ def test_round_trip(tmp_path, name):
     ],
 )
 def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
-    text = (DEMOS / "bleb_viscous.toml").read_text()
+    text = (DEMOS / "bleb_viscous_literal.toml").read_text()
     path = tmp_path / "bad.toml"
     path.write_text(edit(text))
     with pytest.raises(ParameterError, match=message):
@@ -128,10 +129,10 @@ def cli(*args, nproc=1):
 
 
 def test_cli_check_and_run_restart_identity(tmp_path):
-    r = cli("check", str(DEMOS / "bleb_viscous.toml"), "--build")
+    r = cli("check", str(DEMOS / "bleb_viscous_literal.toml"), "--build")
     assert r.returncode == 0 and "no fluid" not in r.stdout and "curve membrane: 267 points" in r.stdout
     straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
-    scene = str(DEMOS / "bleb_viscous.toml")
+    scene = str(DEMOS / "bleb_viscous_literal.toml")
     assert cli("run", scene, "--t-end", "0.02", "--checkpoint", str(straight)).returncode == 0
     assert cli("run", scene, "--t-end", "0.01", "--checkpoint", str(half)).returncode == 0
     r = cli("run", scene, "--t-end", "0.02", "--restart", str(half), "--checkpoint", str(rest))
@@ -144,15 +145,15 @@ def test_cli_check_and_run_restart_identity(tmp_path):
 
 def test_cli_bad_scene_is_one_line(tmp_path):
     path = tmp_path / "bad.toml"
-    path.write_text((DEMOS / "bleb_viscous.toml").read_text().replace("points = 267", "points = 2", 1))
+    path.write_text((DEMOS / "bleb_viscous_literal.toml").read_text().replace("points = 267", "points = 2", 1))
     r = cli("check", str(path))
     assert r.returncode == 2
-    assert r.stderr.strip().count("\n") == 0 and "curves.membrane.points" in r.stderr and "line 15" in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "curves.membrane.points" in r.stderr and "line 25" in r.stderr
 
 
 def test_poroelastic_scene_restart_under_mpi(tmp_path):
     """Network, curves and links in 2 ranks: a restarted run matches an uninterrupted one."""
-    scene = str(DEMOS / "bleb_poroelastic.toml")
+    scene = str(DEMOS / "bleb_poroelastic_literal.toml")
     straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
     common = ["--set", "time.dt=4e-5", "--progress", "0"]
     assert cli("run", scene, "--t-end", "0.004", "--checkpoint", str(straight), *common, nproc=2).returncode == 0
@@ -223,14 +224,14 @@ def test_poroelastic_crawl_restart_with_rkc2_is_bit_identical(tmp_path):
         assert np.array_equal(a[key], b[key]), key
 
 
-def _bleb(tmp_path, edit=lambda t: t, name="bleb_viscous.toml"):
+def _bleb(tmp_path, edit=lambda t: t, name="bleb_viscous_literal.toml"):
     path = tmp_path / "scene.toml"
     path.write_text(edit((DEMOS / name).read_text()))
     return path
 
 
 def test_scene_files_are_utf8_with_or_without_a_byte_order_mark(tmp_path):
-    text = (DEMOS / "bleb_viscous.toml").read_text().replace('name = "bleb, viscous cytoplasm"', 'name = "bleb, µm"')
+    text = (DEMOS / "bleb_viscous_literal.toml").read_text().replace('name = "bleb, viscous cytoplasm, Table 1 literal"', 'name = "bleb, µm"')
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + text.encode())
     assert load_scene(path).name == "bleb, µm"
@@ -240,8 +241,8 @@ def test_scene_files_are_utf8_with_or_without_a_byte_order_mark(tmp_path):
 
 
 @pytest.mark.parametrize("edit, name, message", [
-    (lambda t: t.replace("boundary_points = 267", "boundary_points = 2000000"), "bleb_poroelastic.toml",
-     r"networks\.cytoskeleton\.boundary_points: must be an integer in \[8, 1000000\] \(line 42\)"),
+    (lambda t: t.replace("boundary_points = 267", "boundary_points = 2000000"), "bleb_poroelastic_literal.toml",
+     r"networks\.cytoskeleton\.boundary_points: must be an integer in \[8, 1000000\] \(line 52\)"),
     (lambda t: t.replace("center = [200.0, 200.0]", "center = [200.0, 360.0]", 1), "crawl_poroelastic.toml",
      r"networks\.cytoskeleton\.center: with its length and width it spans \[50, 350\] x \[310, 410\], outside the "
      r"periodic box \[0, 400\]\^2"),
@@ -265,7 +266,7 @@ def test_memory_estimate_is_checked_against_the_machine(tmp_path, monkeypatch):
     with pytest.raises(ParameterError, match=r"^scene: a run would need about 2\.3 GB of memory \(grid 2\.0, "
                                              r"libraries 0\.3 GB\), more than 75% of this machine's 2\.0 GB"):
         load_scene(path)
-    load_scene(DEMOS / "bleb_poroelastic.toml")  # ~0.33 GB: fits
+    load_scene(DEMOS / "bleb_poroelastic_literal.toml")  # ~0.33 GB: fits
 
 
 def test_long_links_are_refused_unless_allowed(tmp_path):
