@@ -223,7 +223,8 @@ class Recorder:
                 "t": float(t[onset]), "pressure_jump": float(jump[onset]),
                 "pressure_jump_change_percent": float(100 * (jump[onset] - jump[0]) / jump[0]),
                 "tip_um": float(tip[onset]), "neck_um": float(neck[onset]),
-                "free_segment_over_h": float(segment[onset])},
+                "free_segment_over_h": float(segment[onset]),
+                "peak_delay_s": float(t[np.argmax(np.abs(drop[:onset + 1]))])},
             "history": {"t": t.tolist(), "pressure_jump": jump.tolist(), "pressure_drop": drop.tolist(),
                         "pressure_drop_normalized": (drop / biggest if biggest > 0 else drop).tolist(),
                         "tip_um": tip.tolist(), "neck_um": neck.tolist(), "area_change_percent": area.tolist(),
@@ -314,7 +315,8 @@ def report(summary):
     if leak:
         lines.append(f"the membrane leaks from t = {leak['t']:.3g} s (area lost > {LEAK}%, free segments "
                      f"{leak['free_segment_over_h']:.2g} h): up to then the jump changed "
-                     f"{leak['pressure_jump_change_percent']:+.1f}% and the tip reached {leak['tip_um']:.3g} µm; "
+                     f"{leak['pressure_jump_change_percent']:+.1f}%, the tip reached {leak['tip_um']:.3g} µm and the "
+                     f"front-rear difference peaked at t = {leak['peak_delay_s']:.3g} s; "
                      "the figures after it measure a leaking membrane")
     return lines
 

@@ -72,7 +72,7 @@ def test_leak_onset_is_reported():
     s = bleb.Recorder.summary(fake)
     assert s["leak_onset_s"] == 2.0 and s["before_leak"]["free_segment_over_h"] == 3.0
     assert abs(s["before_leak"]["pressure_jump_change_percent"] - 100 / 29) < 1e-12
-    assert s["tip_growth_um_per_s"] == 1.0 and s["peak_delay_s"] == 1.0
+    assert s["tip_growth_um_per_s"] == 1.0 and s["peak_delay_s"] == 1.0 == s["before_leak"]["peak_delay_s"]
     assert any("leaks from t = 2 s" in line for line in bleb.report(s))
 
 
