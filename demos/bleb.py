@@ -35,7 +35,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_scene_arguments, check_outputs, final_time,
-                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes,
+                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes, step_summary,
                             scene_simulation, within)
 from fem_poroib.errors import check
 from fem_poroib.fluid import Transfer
@@ -63,12 +63,12 @@ PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 
 # +
 def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_end=None, dt=None,
-          comm=MPI.COMM_WORLD, **run):
+          comm=MPI.COMM_WORLD, rtol=None, atol=None, **run):
     """The scene of ``model`` under Table 1's ``reading`` with the ``--set`` changes ``sets`` (and
-    ``integrator``), built: (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
+    ``integrator``, ``rtol``, ``atol``), built: (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
     further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
     check((model, reading) in SCENES, "model", f"must be one of {MODELS} read {READINGS}", (model, reading))
-    scene = load_scene(SCENES[model, reading], scene_changes(sets, integrator))
+    scene = load_scene(SCENES[model, reading], scene_changes(sets, integrator, rtol, atol))
     t_end = final_time(scene.time.t_end if t_end is None else t_end)
     dt = scene.time.dt if dt is None else dt
     if dt is not None:
@@ -329,13 +329,16 @@ def main(argv=None):
     out = check_outputs(args, comm)
     stem = f"bleb_{args.model}_{args.reading.replace('-', '_')}"
     built, sim, recorder = setup(args.model, args.reading, args.set, args.integrator, args.t_end, args.dt, comm,
-                                 progress_every=args.progress, failure_path=str(out / f"{stem}.last_good.npz"))
+                                 rtol=args.rtol, atol=args.atol, progress_every=args.progress,
+                                 failure_path=str(out / f"{stem}.last_good.npz"))
     t_end = sim.t_end
     within(args.sample, "sample", t_end, "t-end")
     every = snapshot_every(args.output_every, args.sample)
     names = ", ".join(f"{b.name} ({b.structure.n if isinstance(b.structure, Curve) else b.structure.n_global})"
                       for b in built.system.bodies)
-    say(f"{built.scene.name}: {names}; {sim.integrator.label()}, dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps")
+    say(f"{built.scene.name}: {names}; {sim.integrator.label()}, "
+        + (f"dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps" if sim.control.adaptive is None else
+           f"error-controlled, first dt {sim.dt:.3g} s"))
 
     u, p = recorder.sample(0.0)
     recorder.snapshot(0.0, p)
@@ -362,7 +365,8 @@ def main(argv=None):
     summary.update(model=args.model, reading=args.reading, scene=str(SCENES[args.model, args.reading].name),
                    **run_record(sim, time.perf_counter() - wall0),
                    stages=sim.integrator.stages or 1, ms_per_step=sim.ms_per_step())
-    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s)")
+    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s; "
+        f"{step_summary(sim)})")
     for line in report(summary):
         say(line)
     if comm.rank == 0:

@@ -36,7 +36,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_scene_arguments, check_outputs, phases,
-                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes,
+                            printer, quiet_logging, run_main, run_record, save_summary, scene_changes, step_summary,
                             scene_simulation, time_step, within)
 from fem_poroib.errors import check
 from fem_poroib.io import save_figure_atomic
@@ -59,12 +59,14 @@ CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a fa
 
 
 # +
-def setup(model="poroelastic", sets=(), integrator=None, periods=2.0, dt=None, comm=MPI.COMM_WORLD, **run):
-    """The scene ``model`` with the ``--set`` changes ``sets`` (and ``integrator``), built, for ``periods``
-    contraction periods: (built scene, Simulation, Recorder).  ``dt``: a number, ``"auto"`` (half the
-    estimated stable step) or None (the scene's); ``run`` holds further
-    :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
-    scene = load_scene(SCENES[model], scene_changes(sets, integrator))
+def setup(model="poroelastic", sets=(), integrator=None, periods=2.0, dt=None, comm=MPI.COMM_WORLD, rtol=None,
+          atol=None, **run):
+    """The scene ``model`` with the ``--set`` changes ``sets`` (and ``integrator``, ``rtol``, ``atol``),
+    built, for ``periods`` contraction periods: (built scene, Simulation, Recorder).  ``dt``: a number,
+    ``"auto"`` (half the estimated stable step) or None (the scene's; with a tolerance, the first step
+    tried); ``run`` holds further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``,
+    ``failure_path``)."""
+    scene = load_scene(SCENES[model], scene_changes(sets, integrator, rtol, atol))
     check(math.isfinite(periods) and periods > 0, "periods", "must be finite and > 0", periods)
     t_end = periods * scene.adhesions[0].period
     dt = scene.time.dt if dt is None else time_step(dt, t_end, "run length")
@@ -219,7 +221,7 @@ def main(argv=None):
     say = printer(comm)
     out = check_outputs(args, comm)
     built, sim, recorder = setup(args.model, args.set, args.integrator, args.periods, args.dt, comm,
-                                 progress_every=args.progress,
+                                 rtol=args.rtol, atol=args.atol, progress_every=args.progress,
                                  failure_path=str(out / f"crawl_{args.model}.last_good.npz"))
     t_end, period = sim.t_end, built.scene.adhesions[0].period
     within(args.sample, "sample", t_end, "run length")
@@ -227,7 +229,9 @@ def main(argv=None):
     stable = f" (estimated stable dt {sim.dt_stable:.3g})" if sim.dt_stable else ""
     say(f"{built.scene.name}: network {net.n_global} nodes" + "".join(f", {c.name} {built.structures[c.name].n} points"
                                                                      for c in built.scene.curves)
-        + f"; {sim.integrator.label()}, dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps to t = {t_end:g} s "
+        + f"; {sim.integrator.label()}, "
+        + (f"dt = {sim.dt:.3g} s{stable}, {round(t_end / sim.dt)} steps" if sim.control.adaptive is None else
+           f"error-controlled, first dt {sim.dt:.3g} s") + f" to t = {t_end:g} s "
         f"(forward Euler on the adhesion points alone would need dt < {built.structures['adhesion'].stable_dt():.2g} s)")
 
     recorder.sample(0.0)
@@ -262,8 +266,8 @@ def main(argv=None):
     summary = recorder.summary(period)
     summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0), period_s=period, t_end=sim.t,
                    ms_per_step=sim.ms_per_step(), stages=sim.integrator.stages or 1)
-    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s); "
-        f"speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
+    say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s; "
+        f"{step_summary(sim)}); speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
         f"mean |T| {summary['mean_abs_traction']:.4g} pN/µm "
         f"({summary['mean_abs_traction_nondimensional']:.4g} ε L² ω); ms per step: {phases(sim)}")
     if comm.rank == 0:

@@ -30,7 +30,8 @@ from .io.files import save_json_atomic
 
 __all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writable", "printer", "load_script",
            "final_time", "within", "parse_dt", "time_step", "add_output_arguments", "check_outputs", "save_summary",
-           "add_scene_arguments", "add_integrator_argument", "add_set_argument", "add_grid_argument",
+           "add_scene_arguments", "add_integrator_argument", "add_tolerance_arguments", "add_set_argument",
+           "add_grid_argument", "step_summary",
            "scene_changes", "scene_simulation", "run_record", "phases", "check_checkpoint"]
 
 
@@ -223,9 +224,24 @@ def phases(sim):
 
 def run_record(sim, measured_wall_s):
     """What a demo's summary records of its run: Δt, steps, wall time (the stepping loop's and the
-    measured loop's), ranks and integrator."""
-    return {"dt": sim.dt, "steps": sim.step_count, "wall_s": sim.wall, "ranks": sim.system.comm.size,
-            "measured_wall_s": measured_wall_s, "integrator": sim.integrator.name}
+    measured loop's), ranks and integrator, and with a tolerance the controller's counts
+    (accepted and rejected steps, the smallest and largest Δt, the tolerances)."""
+    record = {"dt": sim.dt, "steps": sim.step_count, "wall_s": sim.wall, "ranks": sim.system.comm.size,
+              "measured_wall_s": measured_wall_s, "integrator": sim.integrator.name}
+    if sim.control.adaptive is not None:
+        record["adaptive"] = sim.control.adaptive.stats()
+    return record
+
+
+def step_summary(sim):
+    """One phrase on how a run stepped: the fixed Δt, or the controller's steps and rejections."""
+    stepper = sim.control.adaptive
+    if stepper is None:
+        return f"dt = {sim.dt:.3g}"
+    s = stepper.stats()
+    span = f"dt {s['dt_min']:.3g} to {s['dt_max']:.3g}" if s["accepted"] else "no step accepted"
+    return (f"error-controlled (rtol {s['rtol']:.3g}, atol {s['atol']:.3g}): {s['accepted']} steps accepted, "
+            f"{s['rejected_accuracy']} rejected for accuracy and {s['rejected_stability']} for stability, {span}")
 
 
 def add_integrator_argument(parser):
@@ -235,15 +251,25 @@ def add_integrator_argument(parser):
                         help="time integrator (default: the scene's time.integrator)")
 
 
+def add_tolerance_arguments(parser):
+    parser.add_argument("--rtol", type=float, default=None,
+                        help="relative tolerance: choose dt step by step to keep the estimated local error "
+                             "within it (and --atol); --dt is then the first step tried")
+    parser.add_argument("--atol", type=float, default=None,
+                        help="absolute tolerance, a length (default: rtol times the largest initial displacement, "
+                             "or 1e-3 of the grid spacing if every structure starts at rest)")
+
+
 def add_set_argument(parser):
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
                         help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
 
 
 def add_scene_arguments(parser, scenes, default):
-    """A scene demo's ``--model`` (one of ``scenes``), ``--integrator`` and ``--set``."""
+    """A scene demo's ``--model`` (one of ``scenes``), ``--integrator``, ``--rtol``/``--atol`` and ``--set``."""
     parser.add_argument("--model", choices=sorted(scenes), default=default)
     add_integrator_argument(parser)
+    add_tolerance_arguments(parser)
     add_set_argument(parser)
 
 
@@ -266,11 +292,16 @@ def scene_overrides(items):
     return pairs
 
 
-def scene_changes(sets, integrator=None):
-    """The scene overrides of ``--set KEY=VALUE`` items and of ``--integrator`` (if given)."""
+def scene_changes(sets, integrator=None, rtol=None, atol=None):
+    """The scene overrides of ``--set KEY=VALUE`` items and of ``--integrator``, ``--rtol`` and
+    ``--atol`` (if given; a tolerance replaces the scene's initial layer, which the controller resolves)."""
     changes = list(sets)
     if integrator:
         changes.append(f'time.integrator="{integrator}"')
+    if rtol is not None:
+        changes += [f"time.rtol={rtol!r}", "time.initial_layer=0.0"]
+    if atol is not None:
+        changes.append(f"time.atol={atol!r}")
     return scene_overrides(changes)
 
 
@@ -378,7 +409,7 @@ def _run(args):
     from .scene import build, describe, load_scene
 
     comm = MPI.COMM_WORLD
-    scene = load_scene(args.scene, scene_overrides(args.set))
+    scene = load_scene(args.scene, scene_changes(args.set, rtol=args.rtol, atol=args.atol))
     t_end = final_time(scene.time.t_end if args.t_end is None else args.t_end)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
@@ -393,13 +424,17 @@ def _run(args):
                            failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz")
     if args.restart:
         restarted(sim, args.restart, args.force, say)
-    say(f"dt = {sim.dt:.3g}, {math.ceil((t_end - sim.t) / sim.dt - 1e-9)} steps to t = {t_end:g}")
+    if sim.control.adaptive is None:
+        say(f"dt = {sim.dt:.3g}, {math.ceil((t_end - sim.t) / sim.dt - 1e-9)} steps to t = {t_end:g}")
+    else:
+        tol = sim.control.adaptive.norm
+        say(f"error-controlled steps to t = {t_end:g}: rtol {tol.rtol:.3g}, atol {tol.atol:.3g}, first dt {sim.dt:.3g}")
     with sim.interruptible():
         sim.advance_to(t_end)
     sim.checkpoint(checkpoint)
     say(f"done: t = {sim.t:.6g}, step {sim.step_count}; this run {sim.steps_run} steps, {sim.wall:.2f} s in the "
-        f"stepping loop ({sim.steps_run / max(sim.wall, 1e-9):.0f} steps/s); ms per step: {phases(sim)}; "
-        f"final state in {checkpoint}")
+        f"stepping loop ({sim.steps_run / max(sim.wall, 1e-9):.0f} steps/s); {step_summary(sim)}; ms per step: "
+        f"{phases(sim)}; final state in {checkpoint}")
     return 0
 
 
@@ -433,6 +468,7 @@ def main(argv=None):
                      help="simulated time between checkpoints (0: only at the end and on Ctrl-C)")
     add_restart_arguments(run)
     run.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
+    add_tolerance_arguments(run)
     add_set_argument(run)
     args = parser.parse_args(argv)
     commands = {"info": _info, "reference": _reference, "mesh": _mesh, "check": _check, "run": _run}

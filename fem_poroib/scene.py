@@ -291,11 +291,20 @@ class TimeSpec:
     integrator: str = "explicit-euler"  # a name in fem_poroib.stepping.INTEGRATORS
     initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
     adapt_every: float = 0.0  # simulated time between re-estimates of ρ: rkc2's stages, an auto dt (0: once)
+    rtol: float = None  # a tolerance: Δt chosen by the error controller (dt, if given, is the first step)
+    atol: float = None  # its absolute part, a length (default: rtol times a length of the scene)
 
     def __post_init__(self):
         _positive("time.t_end", self.t_end)
         _positive("time.initial_layer", self.initial_layer, allow_zero=True)
         _positive("time.adapt_every", self.adapt_every, allow_zero=True)
+        if self.rtol is not None:
+            check(is_real(self.rtol) and 0 < self.rtol < 1, "time.rtol", "must be a number in (0, 1)", self.rtol)
+            check(not self.initial_layer, "time.initial_layer", "with time.rtol the error controller resolves the "
+                  "initial layer: give one or the other", self.initial_layer)
+        if self.atol is not None:
+            check(self.rtol is not None, "time.atol", "needs time.rtol", self.atol)
+            _positive("time.atol", self.atol)
         if self.dt is not None:
             _positive("time.dt", self.dt)
             check(self.dt <= self.t_end, "time.dt", "must be <= time.t_end", self.dt)
@@ -304,7 +313,8 @@ class TimeSpec:
 
     def stepping(self):
         """The :class:`~fem_poroib.stepping.Simulation` keywords this table sets (all but dt)."""
-        return {"integrator": self.integrator, "initial_layer": self.initial_layer, "adapt_every": self.adapt_every}
+        return {"integrator": self.integrator, "initial_layer": self.initial_layer, "adapt_every": self.adapt_every,
+                "rtol": self.rtol, "atol": self.atol}
 
 
 @dataclass(frozen=True)

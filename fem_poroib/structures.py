@@ -59,6 +59,11 @@ class Structure(Protocol):
         """Every array a step changes, as a view."""
 
     @property
+    def reference_state(self):
+        """What ``owned_state`` holds at rest (its difference from it is the displacement, the
+        length that relative tolerances are taken of)."""
+
+    @property
     def spacing(self) -> float:
         """A typical point spacing (the finite-difference scale of the stability estimate)."""
 
@@ -142,6 +147,8 @@ class Network:
     def local_state(self):
         """The whole local state, ghosts included (a view): what a step changes."""
         return self.q_local
+
+    reference_state = 0.0  # the state is the displacement itself
 
     def sync(self):
         self.update_ghosts()
@@ -354,6 +361,10 @@ class Curve:
         return self.X
 
     local_state = owned_state
+
+    @property
+    def reference_state(self):
+        return self.s  # the state is the positions
 
     def sync(self):
         pass

@@ -15,6 +15,7 @@ differs.  Values are checked finite and per-rank files against their checksums o
 """
 
 import json
+import math
 
 import numpy as np
 
@@ -43,13 +44,24 @@ class Checkpointer:
         self.metadata = dict(metadata or {})  # written into every checkpoint
         self.interval = float(interval)
         self.every = int(every)
+        self.next_time = None  # with steps of varying length: the simulated time of the next checkpoint
 
-    def schedule(self, dt):
-        """Turn the interval into steps of ``dt`` (at the start, and after a restart)."""
-        if self.interval:
+    def schedule(self, dt, by_time=False, t=0.0):
+        """Turn the interval into steps of ``dt`` (at the start, and after a restart); ``by_time``
+        (steps of varying length): due at the first step at or past each multiple of the interval."""
+        self.next_time = None
+        if self.interval and by_time:
+            self.every = 0
+            self.next_time = (math.floor(t / self.interval + 1e-9) + 1) * self.interval
+        elif self.interval:
             self.every = max(1, round(self.interval / dt))
 
-    def due(self, step):
+    def due(self, step, t=None):
+        if self.next_time is not None:
+            if t < self.next_time * (1 - 1e-12):
+                return False
+            self.next_time = (math.floor(t / self.interval + 1e-9) + 1) * self.interval
+            return True
         return bool(self.every) and step % self.every == 0
 
     def write(self, sim, path, **extra):

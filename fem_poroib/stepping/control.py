@@ -4,12 +4,15 @@
 limit estimated by power iteration), re-estimates the spectral radius ρ every ``adapt_every``
 of simulated time (an automatic Δt is re-chosen, rkc2 re-chooses its stages), resolves the
 initial layer with forward-Euler substeps, and keeps the clock: t(n) = t₀ + (n − n₀) Δt, whose
-origin (t₀, n₀) moves whenever Δt changes.
+origin (t₀, n₀) moves whenever Δt changes.  With a tolerance (``rtol``) Δt is the error
+controller's instead (:class:`~fem_poroib.stepping.adaptive.AdaptiveStepper`, ``adaptive``) and
+the origin moves after every step.
 """
 
 import math
 
 from ..errors import check, is_real
+from .adaptive import AdaptiveStepper
 from .schemes import nice_dt
 from .stability import spectral_radius
 
@@ -19,9 +22,11 @@ __all__ = ["StepControl"]
 class StepControl:
     """Δt, its adaptation, the stages that follow from Δt ρ, the initial layer and the clock."""
 
-    def __init__(self, system, integrator, dt=None, safety=0.5, adapt_every=0.0, initial_layer=0.0):
+    def __init__(self, system, integrator, dt=None, safety=0.5, adapt_every=0.0, initial_layer=0.0, rtol=None,
+                 atol=None, time_scale=1.0):
         check(is_real(initial_layer) and initial_layer >= 0, "initial_layer",
               "must be a simulated time >= 0 (0: none)", initial_layer)
+        check(rtol is not None or atol is None, "atol", "an absolute tolerance needs rtol too", atol)
         check(is_real(adapt_every) and adapt_every >= 0, "adapt_every",
               "must be a simulated time >= 0 (0: dt and the stages are chosen once)", adapt_every)
         check(0 < safety <= 1, "safety", "fraction of the stable time step must be in (0, 1]", safety)
@@ -33,6 +38,16 @@ class StepControl:
         self.auto = dt is None  # an explicit scheme's dt from the limit: adapted as the state changes
         self.t0, self.n0 = 0.0, 0  # the clock's origin: t = t0 + (step - n0) dt
         self.changes = []  # (t, old dt, new dt) of every adaptation of dt
+        self.adaptive = None
+        if rtol is not None:
+            check(not initial_layer, "initial_layer", "with a tolerance the error controller resolves the initial "
+                  "layer: give rtol or initial_layer, not both", initial_layer)
+            check(dt is None or (is_real(dt) and dt > 0), "dt", "a first time step must be finite and > 0", dt)
+            self.adaptive = AdaptiveStepper(system, integrator, rtol, atol, dt, time_scale)
+            self.auto = False
+            self.dt, self.rho = self.adaptive.dt, self.adaptive.rho
+            self.adapt_time, self.adapt_steps, self._layer_substeps = 0.0, 0, None
+            return
         if dt is None:
             check(not integrator.implicit, "dt",
                   f"auto is a safety factor of the explicit limit; the implicit {integrator.name} has none: "
@@ -119,10 +134,14 @@ class StepControl:
 
     # --- checkpoints ------------------------------------------------------------------------------
     def state(self):
-        return {"t0": self.t0, "steps0": self.n0, "dt": self.dt}
+        return {"t0": self.t0, "steps0": self.n0, "dt": self.dt, **(self.adaptive.state() if self.adaptive else {})}
 
     def set_state(self, data):
         self.dt = float(data["dt"])
         self.t0 = float(data["t0"])
         self.n0 = int(data["steps0"]) if "steps0" in data else 0
         self.adapt_steps = self._steps(self.adapt_time)
+        if self.adaptive:
+            self.adaptive.dt = self.dt
+            self.adaptive.set_state(data)
+            self.dt, self.rho = self.adaptive.dt, self.adaptive.rho

@@ -21,15 +21,15 @@ class Progress:
         if self._mark is None:
             self._mark = (now, step)
 
-    def tick(self, now, step, t, dt):
+    def tick(self, now, step, t, dt, rejected=None):
         if not self.every:
             return
         since, steps_then = self._mark
         if now - since >= self.every:
-            self.line(now - since, step - steps_then, t, dt)
+            self.line(now - since, step - steps_then, t, dt, rejected)
             self._mark = (now, step)
 
-    def line(self, seconds, steps, t, dt):
+    def line(self, seconds, steps, t, dt, rejected=None):
         if self.rank != 0 or steps <= 0:
             return
         rate = steps / seconds
@@ -39,4 +39,6 @@ class Progress:
             line += f" of {self.t_end:g} ({100 * t / self.t_end:.1f}%), {rate:.0f} steps/s, about {left:.0f} s left"
         else:
             line += f", {rate:.0f} steps/s"
+        if rejected is not None:  # an error-controlled run: its current step and the steps it refused
+            line += f", dt = {dt:.3g}, {rejected} rejected"
         print(line, flush=True)

@@ -37,7 +37,11 @@ class Integrator:
     * :meth:`state` / :meth:`set_state`: what a checkpoint must hold to continue bit for bit;
     * :meth:`stats`: counters worth reporting (Newton iterations, ...);
     * :meth:`label`: how a log line names the scheme; ``stages``: its stage count where that
-      varies (rkc2).
+      varies (rkc2);
+    * ``error_order`` / :meth:`attempt`: a scheme with an error estimate (used with a tolerance,
+      :mod:`fem_poroib.stepping.adaptive`) declares the estimate's order q (it is O(Δt^(q+1))),
+      whether it is ``extrapolated`` (the estimate is of a lower-order companion of the solution
+      kept), and takes a step returning the estimate.
     """
 
     name = None
@@ -46,6 +50,8 @@ class Integrator:
     implicit = False
     uses_spectral_radius = False
     stages = None  # the stage count where it follows from Δt ρ (rkc2), else None
+    error_order = None  # q of an error estimate O(Δt^(q+1)), None: the scheme has none
+    extrapolated = False  # the estimate is of a lower-order companion, the step keeps the higher-order solution
 
     def __init__(self, system):
         self.system = system
@@ -61,6 +67,13 @@ class Integrator:
     def prepare(self, dt, rho):
         """Choose what follows from Δt and ρ; True if something changed."""
         return False
+
+    def attempt(self, dt, start=None):
+        """Advance by Δt as :meth:`step` does and estimate the step's local error: returns
+        (errors, end), one error array per body and the velocities at the new state if the step
+        computed them (else None).  ``start``: the velocities at the current state, if known (the
+        ``end`` of the step before: computed once, used twice)."""
+        raise NotImplementedError(f"{self.name} has no error estimate")
 
     def state(self):
         return {}
@@ -101,11 +114,19 @@ class FractionalStepEuler(Integrator):
     citation = "Strychalski, Copos, Lewis, Guy, J. Comput. Phys. 282 (2015), Sec. 2.4, eq. 39"
     order = 1
 
+    error_order = 1  # the difference from Heun's step, Δt/2 (V(Xⁿ⁺¹) − V(Xⁿ)), whose V(Xⁿ⁺¹) the next step reuses
+
     def stability_limit(self, rho):
         return 2.0 / rho
 
     def step(self, dt):
         self.system.apply(dt, self.system.velocities())
+
+    def attempt(self, dt, start=None):
+        system = self.system
+        V0 = start if start is not None else [v.copy() for v in system.velocities()]
+        system.apply(dt, V0)
+        return _trapezoid_difference(system, dt, V0)
 
 
 @register
@@ -117,18 +138,26 @@ class Heun(Integrator):
     name = "heun"
     citation = "Shu & Osher, J. Comput. Phys. 77 (1988); Gottlieb, Shu & Tadmor, SIAM Rev. 43 (2001)"
     order = 2
+    error_order = 1  # the embedded Euler solution: Xⁿ⁺¹ − X* = Δt/2 (V(X*) − V(Xⁿ))
+    extrapolated = True  # the step keeps the second-order solution
 
     def stability_limit(self, rho):
         return 2.0 / rho
 
     def step(self, dt):
+        self._step(dt)
+
+    def attempt(self, dt, start=None):
+        return self._step(dt, start, estimate=True), None
+
+    def _step(self, dt, start=None, estimate=False):
         system = self.system
         clock = system.clock
         t0 = time.perf_counter()
         X0 = [x.copy() for x in system.owned_states()]
         system.begin_step()
         system.timers["update"] += time.perf_counter() - t0
-        V0 = [v.copy() for v in system.velocities()]
+        V0 = [v.copy() for v in (start if start is not None else system.velocities())]
         t1 = time.perf_counter()
         for x, v in zip(system.owned_states(), V0):
             x += dt * v
@@ -139,6 +168,7 @@ class Heun(Integrator):
         system.timers["update"] += time.perf_counter() - t1
         V1 = system.velocities()
         t2 = time.perf_counter()
+        errors = [0.5 * dt * (v1 - v0) for v0, v1 in zip(V0, V1)] if estimate else None
         for x, x0, v0, v1 in zip(system.owned_states(), X0, V0, V1):
             np.add(v0, v1, out=v0)
             v0 *= 0.5 * dt
@@ -147,6 +177,19 @@ class Heun(Integrator):
         clock.t = t_start
         system.finish_step(dt)
         system.timers["update"] += time.perf_counter() - t2
+        return errors
+
+
+def _trapezoid_difference(system, dt, V0):
+    """After a step from the velocities V0: the velocities V1 at the new state (at the step's end
+    time) and the estimate Δt/2 (V1 − V0) of an Euler step's local error (the trapezoid's correction):
+    (errors, V1)."""
+    clock = system.clock
+    t_start = clock.t
+    clock.t = t_start + dt
+    V1 = [v.copy() for v in system.velocities()]
+    clock.t = t_start
+    return [0.5 * dt * (v1 - v0) for v0, v1 in zip(V0, V1)], V1
 
 
 def chebyshev(s, w):
@@ -256,7 +299,23 @@ class RungeKuttaChebyshev(Integrator):
               None)
         return self.beta / rho
 
+    error_order = 2  # Sommeijer, Shampine & Verwer's estimate, 0.8 (Yⁿ − Yⁿ⁺¹) + 0.4 Δt (F(Yⁿ) + F(Yⁿ⁺¹))
+
     def step(self, dt):
+        self._step(dt)
+
+    def attempt(self, dt, start=None):
+        Y0, F0 = self._step(dt, start, keep=True)
+        system = self.system
+        clock = system.clock
+        t_start = clock.t
+        clock.t = t_start + dt
+        F1 = [v.copy() for v in system.velocities()]  # the next step's F(Y0): computed once
+        clock.t = t_start
+        errors = [0.8 * (y0 - x) + (0.4 * dt) * (f0 + f1) for y0, x, f0, f1 in zip(Y0, system.owned_states(), F0, F1)]
+        return errors, F1
+
+    def _step(self, dt, start=None, keep=False):
         check(self.stages is not None, "stages", "rkc2 has no stage count yet (Simulation calls prepare)", None)
         system = self.system
         clock = system.clock
@@ -267,7 +326,7 @@ class RungeKuttaChebyshev(Integrator):
         Y0 = [x.copy() for x in states]
         system.begin_step()
         timers["update"] += time.perf_counter() - tick
-        F0 = [v.copy() for v in system.velocities()]
+        F0 = [v.copy() for v in (start if start is not None else system.velocities())]
         tick = time.perf_counter()
         prev2 = [y.copy() for y in Y0]  # Yⱼ₋₂
         prev1 = [y0 + (self.mu_t[1] * dt) * f0 for y0, f0 in zip(Y0, F0)]  # Yⱼ₋₁ = Y₁
@@ -295,6 +354,7 @@ class RungeKuttaChebyshev(Integrator):
             timers["update"] += time.perf_counter() - tick
         clock.t = t_start
         system.finish_step(dt)
+        return (Y0, F0) if keep else None
 
 
 def get_integrator(name):

@@ -29,7 +29,7 @@ import time
 from ..errors import InstabilityError, Interrupted, check, is_real
 from .checkpointer import Checkpointer
 from .control import StepControl
-from .guard import Guard
+from .guard import Guard, force_sizes
 from .implicit import NewtonFailure
 from .interrupts import EXIT_STATUS, Interrupts
 from .progress import Progress
@@ -49,7 +49,9 @@ class Simulation:
     """Advance ``system`` with ``integrator`` (a registered name, a class or an object) by steps of ``dt``.
 
     ``dt=None`` takes a round value below ``safety`` times the integrator's stability limit
-    (explicit schemes only).  ``checkpoint_every`` (steps) or ``checkpoint_interval`` (simulated
+    (explicit schemes only).  With ``rtol`` (and ``atol``, a length) Δt is chosen step by step to
+    keep the estimated local error within the tolerance (:mod:`fem_poroib.stepping.adaptive`);
+    ``dt`` is then the first step tried (default: chosen from the state).  ``checkpoint_every`` (steps) or ``checkpoint_interval`` (simulated
     time) write ``checkpoint_path`` periodically; ``failure_path`` receives the last good state of
     a failed run.  ``.npz`` checkpoints are gathered on rank 0, ``.ckpt`` folders are written by
     every rank (:mod:`fem_poroib.io.checkpoint`); both atomically.
@@ -57,14 +59,15 @@ class Simulation:
 
     def __init__(self, system, integrator="explicit-euler", dt=None, *, safety=0.5, adapt_every=0.0,
                  initial_layer=0.0, check_every=1, failure_path=None, checkpoint_path=None, checkpoint_every=0,
-                 checkpoint_interval=0.0, metadata=None, progress_every=0.0, t_end=None):
+                 checkpoint_interval=0.0, metadata=None, progress_every=0.0, t_end=None, rtol=None, atol=None):
         self.system = system
         self.checkpoints = Checkpointer(checkpoint_path, checkpoint_every, checkpoint_interval, failure_path, metadata)
         self.progress = Progress(progress_every, t_end, system.comm)
         self.guard = Guard(system, check_every)
         self.integrator = make_integrator(integrator, system)
-        self.control = StepControl(system, self.integrator, dt, safety, adapt_every, initial_layer)
-        self.checkpoints.schedule(self.control.dt)
+        self.control = StepControl(system, self.integrator, dt, safety, adapt_every, initial_layer, rtol, atol,
+                                   time_scale=t_end if t_end is not None else 1.0)
+        self.checkpoints.schedule(self.control.dt, by_time=self.control.adaptive is not None)
         self.interrupts = Interrupts(system.comm)
         self.step_count = 0
         self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
@@ -127,6 +130,14 @@ class Simulation:
         (more than 10⁻⁹ Δt); the clock's origin then moves to ``t_target``, as when Δt changes."""
         check(is_real(t_target) and t_target >= self.t - 1e-9 * self.dt, "t",
               f"target time must not be before the current time {self.t}", t_target)
+        if self.control.adaptive:  # the controller's steps, the last one ending at t_target
+            with self._stepping():
+                self.progress.start(self._tick, self.step_count)
+                while self.t < t_target:
+                    self._step(False, False, t_stop=t_target)
+                if self.guard.kept_step != self.step_count:
+                    self._check()
+            return
         while (t_target - self.t) / self.dt > 1 - 1e-9:
             self.advance(max(1, math.floor((t_target - self.t) / self.dt + 1e-9)), _until_dt_changes=True)
         rest = t_target - self.t
@@ -134,15 +145,18 @@ class Simulation:
             with self._stepping():
                 self._step(True, False, dt=rest)
 
-    def _step(self, last, stop_if_dt_changes, dt=None):
+    def _step(self, last, stop_if_dt_changes, dt=None, t_stop=None):
         """One step of the loop; False if it stopped before stepping because Δt changed.
 
-        ``dt`` shorter than Δt: the last step to an end time between two steps (not adapted)."""
+        ``dt`` shorter than Δt: the last step to an end time between two steps (not adapted).
+        With a tolerance: attempts until one is accepted, the last one ending at ``t_stop``."""
         control, guard = self.control, self.guard
         t = control.time(self.step_count)
         self.system.clock.t = t
         try:
-            if dt is not None:
+            if control.adaptive:
+                self._attempt(t, t_stop)
+            elif dt is not None:
                 if control.in_layer(t):
                     control.layer_step(dt)
                 else:
@@ -162,7 +176,7 @@ class Simulation:
             self._fail(str(exc))
         self.step_count += 1
         self.steps_run += 1
-        checkpoint_due = self.checkpoints.due(self.step_count)
+        checkpoint_due = self.checkpoints.due(self.step_count, self.t)
         signum = self.interrupts.agreed(self.step_count)
         if guard.due(self.step_count) or last or checkpoint_due or signum:
             self._check()  # nothing unchecked is ever written or handed back
@@ -172,8 +186,48 @@ class Simulation:
         if signum:
             self._stop_interrupted(signum)
         if self.progress.every:
-            self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt)
+            stepper = self.control.adaptive
+            self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt,
+                               None if stepper is None else stepper.rejected_accuracy + stepper.rejected_stability)
         return True
+
+    def _attempt(self, t, t_stop):
+        """Attempt steps from ``t`` until one meets the tolerance; a rejected one is undone exactly.
+        Stops the run (exit 3) if Δt falls below the floor without meeting it."""
+        control, stepper, system = self.control, self.control.adaptive, self.system
+        while True:
+            dt, clipped = stepper.trial(t, t_stop)
+            if dt < stepper.floor and not clipped:  # creeping: as good as not moving
+                stepper.smallest_tried = min(stepper.smallest_tried, dt)
+                self._give_up(dt, math.nan, None)
+            stepper.save()
+            errors, end = self.integrator.attempt(dt, stepper.start)
+            system.clock.t = t
+            err, problem = stepper.judge(errors, dt)
+            if problem is None and err <= 1.0:
+                stepper.accept(dt, err, end, clipped)
+                control.shift_origin(t + dt, self.step_count + 1)
+                control.dt, control.rho = stepper.dt, stepper.rho
+                return
+            if not stepper.reject(dt, err, problem):
+                self._give_up(dt, err, problem)
+
+    def _give_up(self, dt, err, problem):
+        with self._not_stepping():
+            stepper = self.control.adaptive
+            sizes = force_sizes(self.system)
+            largest = max(sizes, key=sizes.get) if sizes else "none"
+            where = "not written (no output file given)"
+            if self.checkpoints.failure_path is not None:
+                self.checkpoint(self.checkpoints.failure_path)
+                where = str(self.checkpoints.failure_path)
+        raise InstabilityError(
+            f"the tolerance (rtol {stepper.norm.rtol:.3g}, atol {stepper.norm.atol:.3g}) cannot be met at step "
+            f"{self.step_count} (t = {self.t:.6g}): dt fell to {stepper.smallest_tried:.3g} "
+            + (f"with the state unusable ({problem})" if problem else
+               f"with the error norm still {err:.3g}" if math.isfinite(err) else
+               f"(below {stepper.floor:.3g}, 1e-9 of the run's time)")
+            + f"; the largest force: {largest} ({sizes.get(largest, 0.0):.3g}); last good state: {where}")
 
     def _check(self):
         problem = self.guard.check(self.step_count)
@@ -216,6 +270,8 @@ class Simulation:
     # --- checkpoints --------------------------------------------------------------------------
     def checkpoint(self, path, **extra):
         """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank."""
+        if self.control.adaptive:  # a restart has no warm start for ρ: neither has the run from here
+            self.control.adaptive.drop_warm_start()
         return self.checkpoints.write(self, path, **extra)
 
     def restore(self, path, force=False):
@@ -226,7 +282,7 @@ class Simulation:
         data = self.checkpoints.read(self, path, force)
         self.control.set_state(data)
         self.step_count = int(data["steps"])
-        self.checkpoints.schedule(self.control.dt)
+        self.checkpoints.schedule(self.control.dt, by_time=self.control.adaptive is not None, t=self.t)
         self.system.clock.t = self.t
         self.guard.keep(self.step_count)
         return [str(d) for d in data["differences"]]

@@ -21,7 +21,7 @@ from mpi4py import MPI
 from .. import compat
 from .schemes import get_integrator
 
-__all__ = ["start_vector", "spectral_radius", "elastic_spectral_radius", "stable_dt"]
+__all__ = ["start_vector", "spectral_radius", "spectral_radius_and_vector", "elastic_spectral_radius", "stable_dt"]
 
 
 def start_vector(s):
@@ -39,20 +39,27 @@ def spectral_radius(system, iterations=200, rtol=1e-4, min_iterations=20):
     estimate changes by less than ``rtol`` between iterations (after ``min_iterations``)
     (collective).  The state and the phase timers are as they were afterwards.
     """
+    return spectral_radius_and_vector(system, iterations=iterations, rtol=rtol, min_iterations=min_iterations)[0]
+
+
+def spectral_radius_and_vector(system, start=None, iterations=200, rtol=1e-4, min_iterations=20):
+    """:func:`spectral_radius` and the last iterate (one array per body), from :func:`start_vector`
+    or from ``start`` (the vector of an earlier estimate: a warm start needs few iterations)."""
     saved = system.copy_state()
     with system.untimed(), np.errstate(over="ignore", invalid="ignore"):  # overflow: lam = inf, refused by callers
-        lam = _power_iteration(system, iterations, rtol, min_iterations)
+        lam, v = _power_iteration(system, iterations, rtol, min_iterations, start)
     system.set_state(saved)
     system.sync()
-    return lam
+    return lam, v
 
 
-def _power_iteration(system, iterations, rtol, min_iterations):
+def _power_iteration(system, iterations, rtol, min_iterations, start=None):
     comm = system.comm
     bodies = system.bodies
     counted = [bool(b.structure.counts_in_norms) for b in bodies]
     owned0 = [b.structure.owned_state.copy() for b in bodies]
-    v = [start_vector(b.structure.s[: b.structure.n_owned]) for b in bodies]
+    v = [start_vector(b.structure.s[: b.structure.n_owned]) for b in bodies] if start is None else \
+        [vb.copy() for vb in start]
     scale = min(b.structure.spacing for b in bodies)  # the finest typical point spacing
 
     def reduce_sum(arrays):
@@ -79,7 +86,7 @@ def _power_iteration(system, iterations, rtol, min_iterations):
         v = Jv
         if not np.isfinite(lam) or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
             break
-    return lam
+    return lam, v
 
 
 def elastic_spectral_radius(network, force, drag, iterations=500, rtol=1e-5):

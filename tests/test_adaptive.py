@@ -1,0 +1,186 @@
+"""Error-controlled time stepping: the estimates, the controller, rejection, restarts and bad tolerances."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import launch
+from mpi4py import MPI
+
+from fem_poroib import radial
+from fem_poroib.errors import InstabilityError, ParameterError
+from fem_poroib.forces.curves import CurveTension
+from fem_poroib.reference import RadialExact
+from fem_poroib.stepping import Simulation
+from fem_poroib.stepping.adaptive import PIController
+from fem_poroib.structures import Curve
+from fem_poroib.system import Body, ImmersedSystem
+
+ROOT = Path(__file__).resolve().parent.parent
+DEMOS = ROOT / "demos"
+M, R0, GAMMA, K, ZETA = 64, 1.0, 0.5, 2.0, 1.0
+
+
+def relaxing_circle():
+    """A circle of M points under tension γ + k(λ − 1), dragged with ζ, no fluid: every point moves
+    radially with dr/dt = −b (r − r*), a linear problem solved exactly (see :func:`exact_radius`)."""
+    curve = Curve.circle((0.0, 0.0), R0, M, MPI.COMM_SELF, name="ring")
+    system = ImmersedSystem([Body(curve, drag=ZETA)], [CurveTension(curve, GAMMA, K)], comm=MPI.COMM_SELF)
+    return system, curve
+
+
+def exact_radius(t):
+    # the discrete force on each point: (T τ₊ − T τ₋)/ds₀ = −2 T sin(π/M)/ds₀, T = γ + k (r/r₀ − 1)
+    ds0 = 2 * R0 * math.sin(math.pi / M)
+    c = 2 * math.sin(math.pi / M) / (ZETA * ds0)
+    b, r_star = c * K / R0, R0 * (1 - GAMMA / K)
+    return r_star + (R0 - r_star) * math.exp(-b * t), b
+
+
+def radius(curve):
+    return float(np.mean(np.linalg.norm(curve.X, axis=1)))
+
+
+@pytest.mark.parametrize("name", ["explicit-euler", "heun", "rkc2"])
+def test_estimate_is_the_local_error_of_the_solution_it_corrects(name):
+    """One step of each scheme on the linear problem: Euler's and Heun's estimate is Euler's local
+    error (b h)²/2 (r₀ − r*) to leading order; rkc2's is of third order: halving h divides it by 8
+    (at a fixed stage count: the error constant depends on it)."""
+    estimates, stages = [], []
+    for h in (5e-4, 2.5e-4):
+        system, curve = relaxing_circle()
+        sim = Simulation(system, name, dt=h, rtol=1e-3, t_end=1.0)
+        errors, _ = sim.integrator.attempt(h)
+        estimates.append(float(np.mean(np.linalg.norm(errors[0], axis=1))))
+        stages.append(sim.integrator.stages)
+    _, b = exact_radius(0.0)
+    r_star = R0 * (1 - GAMMA / K)
+    if name == "rkc2":
+        assert stages[0] == stages[1] and abs(estimates[0] / estimates[1] / 8 - 1) < 1e-3
+    else:
+        euler = 0.5 * (b * 2.5e-4) ** 2 * (R0 - r_star)
+        assert abs(estimates[1] / euler - 1) < 0.01
+        assert abs(estimates[0] / estimates[1] / 4 - 1) < 0.01
+
+
+def test_controller_on_a_known_error_constant():
+    """err = C Δt^k: from any start the PI controller settles, without chattering, at the Δt where
+    err = safety^(1/(α − β)) (its fixed point: 0.35), and a rejection retries lower and does not
+    grow on the next step."""
+    k, C = 3, 1e6
+    pi = PIController(k)
+    dt, history = 1e-6, []
+    for _ in range(60):
+        err = C * dt ** k
+        if err > 1:
+            dt = pi.reject(dt, err)
+            continue
+        history.append(dt)
+        dt = pi.accept(dt, err)
+    target = (pi.safety ** (1 / (pi.alpha - pi.beta)) / C) ** (1 / k)
+    assert abs(history[-1] / target - 1) < 0.02
+    ratios = np.array(history[1:]) / np.array(history[:-1])
+    assert np.all(ratios <= pi.grow + 1e-12) and np.all(ratios[-20:] > 0.98) and np.all(ratios[-20:] < 1.02)
+    pi2 = PIController(k)
+    smaller = pi2.reject(1.0, 8.0)
+    assert smaller < 0.9 and pi2.accept(smaller, 0.01) == smaller  # no growth right after a rejection
+
+
+@pytest.mark.parametrize("name, tolerances", [("explicit-euler", (1e-2, 1e-3, 1e-4)), ("heun", (1e-5, 1e-6, 1e-7)),
+                                              ("rkc2", (1e-3, 1e-4, 1e-5))])
+def test_global_error_follows_the_tolerance(name, tolerances):
+    """The linear problem to t = 0.5: each tenfold cut in rtol cuts the error by 3-30 (at tolerances
+    whose steps lie below the explicit schemes' stability limit, 2.2e-3 here: above it the limit,
+    not the tolerance, sets Δt), and the error stays below the tolerance times the motion."""
+    errs = []
+    for rtol in tolerances:
+        system, curve = relaxing_circle()
+        sim = Simulation(system, name, rtol=rtol, atol=1e-3 * rtol, t_end=0.5)
+        sim.advance_to(0.5)
+        assert sim.t == 0.5
+        errs.append(abs(radius(curve) - exact_radius(0.5)[0]))
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(3 < r < 30 for r in ratios), (errs, ratios)
+    motion = R0 - exact_radius(0.5)[0]
+    assert all(e < 3 * rtol * motion for e, rtol in zip(errs, tolerances)), (errs, motion)
+
+
+def test_rejection_restores_the_state_bit_for_bit():
+    """A rejected attempt on the crawling cell (network, membrane, links, adhesion points) leaves
+    every array of the state, the adhesion points included, exactly as before."""
+    from fem_poroib.scene import build, load_scene
+
+    built = build(load_scene(DEMOS / "crawl_elastic.toml"))
+    system = built.system
+    sim = Simulation(system, "rkc2", rtol=1e-3, t_end=1.0, **{k: v for k, v in built.scene.time.stepping().items()
+                                                              if k not in ("integrator", "rtol", "atol",
+                                                                           "initial_layer")})
+    sim.advance(3)
+    stepper = sim.control.adaptive
+    before = [a.copy() for a in system.state_arrays()]
+    assert len(before) > len(system.bodies)  # the exact parts (adhesion points) are in the state
+    stepper.save()
+    system.clock.t = sim.t
+    sim.integrator.attempt(stepper.dt, stepper.start)
+    assert any(not np.array_equal(a, b) for a, b in zip(system.state_arrays(), before))
+    assert stepper.reject(stepper.dt, 4.0, None)
+    assert all(np.array_equal(a, b) for a, b in zip(system.state_arrays(), before))
+    assert stepper.rejected_accuracy == 1
+
+
+def test_radial_problem_with_a_tolerance_reaches_its_end_exactly():
+    sim, problem = radial.setup(N=32, integrator="rkc2", rtol=1e-4, t_end=0.05)
+    sim.advance_to(0.05)
+    stats = sim.control.adaptive.stats()
+    assert sim.t == 0.05 and stats["accepted"] == sim.step_count and stats["dt_max"] > 2 * stats["dt_min"]
+    l2, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
+    assert l2 < 2e-3
+
+
+def test_bad_tolerances_are_refused():
+    system, _ = relaxing_circle()
+    for rtol, atol, key in ((0.0, None, "rtol"), (-1e-3, None, "rtol"), (math.nan, None, "rtol"), (2.0, None, "rtol"),
+                            (1e-3, 0.0, "atol"), (1e-3, math.nan, "atol")):
+        with pytest.raises(ParameterError, match=f"^{key}:"):
+            Simulation(system, "rkc2", rtol=rtol, atol=atol, t_end=1.0)
+    with pytest.raises(ParameterError, match="^rtol: integrator sdirk2 has no error estimate"):
+        radial.setup(N=16, integrator="sdirk2", dt=1e-3, rtol=1e-3, t_end=1.0)
+    with pytest.raises(ParameterError, match="^atol: an absolute tolerance needs rtol"):
+        Simulation(system, "rkc2", dt=1e-3, atol=1e-3, t_end=1.0)
+
+
+@pytest.mark.parametrize("args, key", [(["--rtol", "0"], "time.rtol"), (["--rtol", "nan"], "time.rtol"),
+                                       (["--rtol", "1e-3", "--atol", "-1"], "time.atol"),
+                                       (["--rtol", "1e-3", "--atol", "1e6"], "atol"),
+                                       (["--atol", "1e-3"], "time.atol")])
+def test_bad_tolerances_on_the_command_line_are_one_line(args, key):
+    r = launch(["-m", "fem_poroib.cli", "run", DEMOS / "bleb_viscous_per_point.toml", "--t-end", "0.001",
+                "--progress", "0", "--checkpoint", "/tmp/never.npz", *args], timeout=300)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and key in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_a_tolerance_that_cannot_be_met_stops_with_exit_3(tmp_path):
+    """rtol 1e-15 is below the rounding of the positions: no Δt meets it, and the run says so."""
+    r = launch(["-m", "fem_poroib.cli", "run", DEMOS / "bleb_viscous_per_point.toml", "--t-end", "0.01",
+                "--progress", "0", "--checkpoint", tmp_path / "c.npz", "--rtol", "1e-15", "--atol", "1e-25"],
+               timeout=300)
+    assert r.returncode == 3 and "Traceback" not in r.stderr, r.stderr
+    assert "cannot be met" in r.stderr and "dt fell to" in r.stderr and "the largest force:" in r.stderr
+
+
+@pytest.mark.parametrize("nproc, scene", [(1, "bleb_viscous_per_point.toml"), (1, "crawl_elastic.toml"),
+                                         (2, "bleb_poroelastic_per_point.toml")])
+def test_adaptive_restart_continues_bit_for_bit(tmp_path, nproc, scene):
+    """Checkpointed mid-run and continued by a new Simulation: the end state, the time, Δt and the
+    controller's counts are the uninterrupted run's, bit for bit (tests/adaptive_restart_check.py)."""
+    r = launch([ROOT / "tests" / "adaptive_restart_check.py", DEMOS / scene, tmp_path], nproc, timeout=300)
+    assert r.returncode == 0 and "identical" in r.stdout, r.stdout + r.stderr
+
+
+def test_failure_message_names_the_tolerance():
+    system, _ = relaxing_circle()
+    sim = Simulation(system, "explicit-euler", rtol=1e-15, atol=1e-25, t_end=1.0)
+    with pytest.raises(InstabilityError, match=r"tolerance \(rtol 1e-15, atol 1e-25\) cannot be met"):
+        sim.advance(5)
