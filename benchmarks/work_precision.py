@@ -8,7 +8,10 @@ factorisation is inside), the median of ``--repeats`` runs (one run at N = 256).
 explicit schemes the default step (the largest round value below half the estimated limit,
 ``auto``) and fractions of it; for the implicit ones and rkc2 fixed steps from 0.02 down;
 ``rkc2-layer`` is rkc2 with the first 0.01 in forward-Euler substeps (the initial data's boundary
-layer excites the stiff modes, which rkc2 damps only weakly).  The delta kernels are compared at N = 64.
+layer excites the stiff modes, which rkc2 damps only weakly).  ``NAME (rtol)`` is the integrator
+with error-controlled steps (:mod:`fem_poroib.stepping.adaptive`) at the tolerances rtol = 1e-3 ...
+1e-6 instead of fixed steps; its rows also hold the tolerance and the rejected steps.  The delta
+kernels are compared at N = 64.
 
 Headlines: (a) per integrator the least wall time over its (N, Δt) to reach L2 ≤ 1e-4, (b) at
 N = 256, the least wall time to reach the explicit scheme's error there (within 10%).
@@ -48,6 +51,9 @@ FULL = {  # integrator: (grids, steps); "auto/k" is the default explicit step di
     "rkc2-layer": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),  # rkc2 with the first 0.01 in Euler substeps
     "backward-euler": ((32, 64, 128, 256), (0.01, 0.005, 0.0025, 0.00125)),
     "sdirk2": ((32, 64, 128, 256), (0.02, 0.01, 0.005, 0.0025)),
+    "explicit-euler (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4")),
+    "heun (rtol)": ((32, 64, 128, 256), ("rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
+    "rkc2 (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
 }
 QUICK = {name: ((32,), steps[:2]) for name, (_, steps) in FULL.items()}
 BIG = 256  # one run per point here (a run takes up to a minute)
@@ -56,18 +62,24 @@ BIG = 256  # one run per point here (a run takes up to a minute)
 LAYER = 0.01  # "rkc2-layer": the initial layer in forward-Euler substeps (the disk's boundary layer)
 
 
-def one(N, integrator, dt, kernel, repeats):
-    """(rows of repeated runs) for one point: L2 at T_END, wall seconds, steps, dt used."""
+def one(N, integrator, dt, kernel, repeats, rtol=None):
+    """(rows of repeated runs) for one point: L2 at T_END, wall seconds, steps, dt used (or, with
+    ``rtol``, the tolerance, the rejected steps and the range of Δt)."""
     walls = []
     layer = LAYER if integrator == "rkc2-layer" else 0.0
+    scheme = integrator.replace("-layer", "").replace(" (rtol)", "")
     for _ in range(repeats):
-        sim, problem = radial.setup(N=N, kernel=kernel, dt=dt, integrator=integrator.replace("-layer", ""),
-                                  initial_layer=layer)
+        sim, problem = radial.setup(N=N, kernel=kernel, dt=None if rtol else dt, integrator=scheme,
+                                    initial_layer=layer, rtol=rtol, t_end=T_END)
         sim.advance_to(T_END)
         walls.append(sim.wall)
     l2, linf = radial.errors(sim, problem, RadialExact(problem), sim.t)
-    row = {"N": N, "dt": sim.dt, "L2": l2, "Linf": linf, "wall_s": statistics.median(walls), "steps": sim.step_count,
-           "runs": repeats, "kernel": kernel}
+    row = {"integrator": scheme, "N": N, "dt": sim.dt, "L2": l2, "Linf": linf, "wall_s": statistics.median(walls),
+           "steps": sim.step_count, "runs": repeats, "kernel": kernel}
+    if rtol:
+        s = sim.control.adaptive.stats()
+        row.update(rtol=rtol, rejected=s["rejected_accuracy"] + s["rejected_stability"], dt_min=s["dt_min"],
+                   dt_max=s["dt_max"])
     if sim.integrator.implicit:
         row["newton"] = sim.integrator.stats()
     if sim.integrator.stages:
@@ -78,6 +90,8 @@ def one(N, integrator, dt, kernel, repeats):
 def _step(spec, auto):
     """A plan's step: a number, or the explicit default step ``auto``, ``auto/K``, ``auto*K``."""
     spec = str(spec)
+    if spec.startswith("rtol="):
+        return float(spec[5:])
     if spec == "auto":
         return auto
     if spec.startswith("auto/"):
@@ -111,7 +125,7 @@ def plot(report, path):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    markers = dict(zip(report["rows"], "osD^v<>"))
+    markers = dict(zip(report["rows"], "osD^v<>ph*"))
     for name, rows in report["rows"].items():
         for N in sorted({r["N"] for r in rows}):
             pts = sorted((r["wall_s"], r["L2"]) for r in rows if r["N"] == N)
@@ -136,12 +150,13 @@ def plot(report, path):
 def write_csv(report, path):
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["integrator", "N", "dt", "L2", "Linf", "wall_s", "steps", "kernel"])
+    w.writerow(["integrator", "N", "dt", "rtol", "L2", "Linf", "wall_s", "steps", "rejected", "kernel"])
     for name, rows in report["rows"].items():
         for r in rows:
-            w.writerow([name, r["N"], r["dt"], r["L2"], r["Linf"], r["wall_s"], r["steps"], r["kernel"]])
+            w.writerow([name, r["N"], r["dt"], r.get("rtol", ""), r["L2"], r["Linf"], r["wall_s"], r["steps"],
+                        r.get("rejected", ""), r["kernel"]])
     for r in report["kernels"]:
-        w.writerow([r["integrator"], r["N"], r["dt"], r["L2"], r["Linf"], r["wall_s"], r["steps"], r["kernel"]])
+        w.writerow([r["integrator"], r["N"], r["dt"], "", r["L2"], r["Linf"], r["wall_s"], r["steps"], "", r["kernel"]])
     save_bytes_atomic(path, buf.getvalue().encode())
 
 
@@ -154,6 +169,8 @@ def main(argv=None):
     parser.add_argument("--grids", type=int, nargs="+", default=None, help="grid sizes instead of the plan's")
     parser.add_argument("--dts", nargs="+", default=None,
                         help="steps instead of the plan's: numbers, or auto, auto/K, auto*K (the explicit default step)")
+    parser.add_argument("--rtols", type=float, nargs="+", default=None,
+                        help="tolerances instead of the plan's, for the NAME (rtol) integrators")
     parser.add_argument("--json", default=None)
     parser.add_argument("--csv", default=None)
     parser.add_argument("--png", default=None)
@@ -167,8 +184,15 @@ def main(argv=None):
     for spec in args.dts or ():
         if not _valid_spec(spec):
             parser.error(f"argument --dts: must be a number > 0, auto, auto/K or auto*K, got {spec}")
-    if args.grids or args.dts:
-        plan = {name: (tuple(args.grids or grids), tuple(args.dts or steps)) for name, (grids, steps) in plan.items()}
+    for rtol in args.rtols or ():
+        if not 0 < rtol < 1:
+            parser.error(f"argument --rtols: tolerances must be in (0, 1), got {rtol}")
+    if args.grids or args.dts or args.rtols:
+        def steps_of(name, steps):
+            if name.endswith("(rtol)"):
+                return tuple(f"rtol={r!r}" for r in args.rtols) if args.rtols else steps
+            return tuple(args.dts) if args.dts else steps
+        plan = {name: (tuple(args.grids or grids), steps_of(name, steps)) for name, (grids, steps) in plan.items()}
     if args.only:
         unknown = [n for n in args.only if n not in plan]
         if unknown:
@@ -184,14 +208,17 @@ def main(argv=None):
         rows = []
         for N in grids:
             for spec in steps:
-                dt = _step(spec, auto[N])
-                row = one(N, name, dt, "peskin4", 1 if N >= BIG else args.repeats)
+                value = _step(spec, auto[N])
+                rtol = value if str(spec).startswith("rtol=") else None
+                row = one(N, name, value, "peskin4", 1 if N >= BIG else args.repeats, rtol=rtol)
                 rows.append(row)
-                say(f"{name:16s} {N:4d} {row['dt']:10.3g} {row['L2']:10.3e} {row['wall_s']:8.3f} {row['steps']:6d}")
+                say(f"{name:16s} {N:4d} {row['dt']:10.3g} {row['L2']:10.3e} {row['wall_s']:8.3f} {row['steps']:6d}"
+                    + (f"  rtol {rtol:.0e}, {row['rejected']} rejected, dt {row['dt_min']:.3g}-{row['dt_max']:.3g}"
+                       if rtol else ""))
         report["rows"][name] = rows
     kernel_N = 32 if args.quick else 64
     report["kernels"] = []
-    for kernel in sorted(KERNELS) if not (args.grids or args.dts) else ():  # targeted runs skip the kernels
+    for kernel in sorted(KERNELS) if not (args.grids or args.dts or args.rtols) else ():  # targeted: no kernels
         for name, dt in (("explicit-euler", auto[kernel_N]), ("sdirk2", 0.005)):
             if name in plan:
                 row = one(kernel_N, name, dt, kernel, args.repeats)

@@ -37,8 +37,8 @@ from mpi4py import MPI
 
 from fem_poroib import meshes
 from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_integrator_argument, add_output_arguments,
-                            check_outputs, final_time, printer, quiet_logging, run_main, run_record, save_summary,
-                            time_step, within)
+                            add_tolerance_arguments, check_outputs, final_time, printer, quiet_logging, run_main,
+                            run_record, save_summary, time_step, within)
 from fem_poroib.errors import check
 from fem_poroib.fluid import FluidCoupling
 from fem_poroib.forces import HyperelasticForce, contracting_neo_hookean
@@ -98,7 +98,7 @@ def setup(model="poroelastic", shape="ball", N=32, U0=0.5, dt=None, sample=0.02,
     system = ImmersedSystem([body], [force], fluid=fluid, comm=comm)
     options = dict(integrator=integrator, check_every=10, **run)
     sim = Simulation(system, dt=dt, **options)
-    if dt is None and sim.dt > sample / 2:
+    if dt is None and sim.control.adaptive is None and sim.dt > sample / 2:
         sim = Simulation(system, dt=sample / 2, **options)
     return sim, net, force
 
@@ -178,6 +178,7 @@ def parse(argv):
     parser.add_argument("--sample", type=float, default=0.02, help="time between measurements (and g updates)")
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_integrator_argument(parser)
+    add_tolerance_arguments(parser)
     add_grid_argument(parser)
     add_output_arguments(parser, "out/ball", "network, fluid")
     args = parser.parse_args(argv)
@@ -197,10 +198,12 @@ def main(argv=None):
     stem = f"{args.shape}_{args.model}"
     sim, net, force = setup(args.model, args.shape, args.N, args.U0, args.dt, args.sample,
                             args.integrator or "explicit-euler", args.grid, comm, progress_every=args.progress,
-                            failure_path=str(out / f"{stem}.last_good.npz"), t_end=args.t_end)
+                            failure_path=str(out / f"{stem}.last_good.npz"), t_end=args.t_end, rtol=args.rtol,
+                            atol=args.atol)
     system = sim.system
     say(f"{args.shape} in a shear flow ({args.model}): {net.n_global} nodes, {args.N}³ grid, shear rate "
-        f"{2 * math.pi * args.U0:.3g}; {sim.integrator.label()}, dt = {sim.dt:.3g}")
+        f"{2 * math.pi * args.U0:.3g}; {sim.integrator.label()}, "
+        + (f"dt = {sim.dt:.3g}" if sim.control.adaptive is None else f"error-controlled (rtol {args.rtol:g})"))
     output = ParaViewOutput(system, {"network": net}, args.output, force_density=True) if args.output else None
     V0 = volume(net)
     rows = []

@@ -267,7 +267,8 @@ def main(argv=None):
     summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0), period_s=period, t_end=sim.t,
                    ms_per_step=sim.ms_per_step(), stages=sim.integrator.stages or 1)
     say(f"done: {sim.step_count} steps in {sim.wall:.1f} s ({sim.step_count / max(sim.wall, 1e-9):.0f} steps/s; "
-        f"{step_summary(sim)}); speed {summary['speed_um_per_s']:.4g} µm/s over {summary['whole_periods']} whole period(s), "
+        f"{step_summary(sim)}); speed {summary['speed_um_per_s']:.4g} µm/s over "
+        f"{summary['whole_periods']} whole period(s), "
         f"mean |T| {summary['mean_abs_traction']:.4g} pN/µm "
         f"({summary['mean_abs_traction_nondimensional']:.4g} ε L² ω); ms per step: {phases(sim)}")
     if comm.rank == 0:

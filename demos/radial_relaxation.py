@@ -31,8 +31,9 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib import radial
-from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_restart_arguments, check_checkpoint, check_writable,
-                            final_time, printer, quiet_logging, restarted, run_main, time_step)
+from fem_poroib.cli import (ArgumentParser, add_grid_argument, add_restart_arguments, add_tolerance_arguments,
+                            check_checkpoint, check_writable, final_time, printer, quiet_logging, restarted, run_main,
+                            step_summary, time_step)
 from fem_poroib.errors import check
 from fem_poroib.fluid import BACKENDS
 from fem_poroib.fluid.kernels import DEFAULT_KERNEL, KERNELS
@@ -74,6 +75,7 @@ def parse(argv):
                              "the explicit stable step estimated by power iteration")
     parser.add_argument("--integrator", choices=list(INTEGRATORS), default="explicit-euler",
                         help="time integrator (explicit-euler is the paper's fractional step)")
+    add_tolerance_arguments(parser)
     parser.add_argument("--adapt-every", dest="adapt_every", type=float, default=0.0,
                         help="simulated time between re-estimates of the stable step (dt auto) or of rkc2's stages")
     parser.add_argument("--coupling", choices=COUPLINGS, default="lagged",
@@ -141,7 +143,7 @@ def main(argv=None):
                          mesh=args.mesh, comm=comm, fft=args.fft, grid=args.grid, integrator=args.integrator,
                          coupling=args.coupling, failure_path=stem + ".last_good.npz", checkpoint_path=checkpoint,
                          checkpoint_interval=args.checkpoint_every, progress_every=args.progress, t_end=args.t_end,
-                         adapt_every=args.adapt_every)
+                         adapt_every=args.adapt_every, rtol=args.rtol, atol=args.atol)
     if args.restart:
         restarted(sim, args.restart, args.force, say)
     t_setup = time.perf_counter() - t_setup
@@ -150,7 +152,10 @@ def main(argv=None):
     say(f"radial relaxation ({args.dim}-D): N = {args.N}, {net.n_global} network nodes, model {args.model}, kernel {args.kernel}, "
         f"FFT {sim.system.fluid.stokes.backend}, {sim.system.fluid.layout} grid, {comm.size} rank(s)")
     how = f"estimated stable dt {sim.dt_stable:.3g}" if sim.dt_stable is not None else "given"
-    say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {round(args.t_end / sim.dt)} steps")
+    if sim.control.adaptive is None:
+        say(f"{sim.integrator.label()}, dt = {sim.dt:.3g} ({how}), {round(args.t_end / sim.dt)} steps")
+    else:
+        say(f"{sim.integrator.label()}, error-controlled (rtol {args.rtol:g}), first dt {sim.dt:.3g}")
     say(f"{'t':>8} {'L2/qmax':>11} {'Linf/qmax':>11}")
 
     output = ParaViewOutput(sim.system, {"network": net}, args.output, force_density=True,
@@ -175,7 +180,8 @@ def main(argv=None):
                                                               for t, a, b in sim.dt_changes))
     per_step = sim.wall / max(sim.steps_run, 1)  # the steps this run took (not those before a restart)
     say(f"end t = {sim.t:.4g}: L2 = {history[-1][1]:.3e}, Linf = {history[-1][2]:.3e}; "
-        f"{sim.steps_run} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)")
+        f"{sim.steps_run} steps in {sim.wall:.2f} s ({per_step * 1e3:.3f} ms/step; set-up {t_setup:.1f} s)"
+        + (f"; {step_summary(sim)}" if sim.control.adaptive else ""))
     if args.save:
         hist = np.asarray(history)
         state = network_state(net, t=sim.t, center=radial.center(args.dim), steps=sim.step_count, wall_s=sim.wall,

@@ -184,3 +184,25 @@ def test_failure_message_names_the_tolerance():
     sim = Simulation(system, "explicit-euler", rtol=1e-15, atol=1e-25, t_end=1.0)
     with pytest.raises(InstabilityError, match=r"tolerance \(rtol 1e-15, atol 1e-25\) cannot be met"):
         sim.advance(5)
+
+
+def test_the_controller_resolves_the_initial_layer(tmp_path):
+    """The poroelastic bleb's first half second: rkc2 with a tolerance and no initial layer agrees with
+    the hand-set layer (rkc2 at 1e-3 after 0.02 s of Euler substeps) within 1% of the front-rear peak."""
+    import json
+
+    runs = {"layered": ["--integrator", "rkc2", "--dt", "1e-3", "--set", "time.initial_layer=0.02",
+                        "--set", "time.adapt_every=1.0"],
+            "adaptive": ["--integrator", "rkc2", "--rtol", "1e-2"]}
+    curves = {}
+    for name, extra in runs.items():
+        path = tmp_path / f"{name}.json"
+        r = launch([DEMOS / "bleb.py", "--model", "poroelastic", "--t-end", "0.5", "--sample", "0.01",
+                    "--out", tmp_path / name, "--json", path, "--progress", "0", *extra], timeout=300)
+        assert r.returncode == 0, r.stderr
+        summary = json.loads(path.read_text())
+        curves[name] = np.array(summary["history"]["pressure_drop"])
+        if name == "adaptive":
+            assert summary["adaptive"]["accepted"] == summary["steps"] and summary["adaptive"]["rtol"] == 1e-2
+    peak = np.abs(curves["layered"]).max()
+    assert np.abs(curves["adaptive"] - curves["layered"]).max() < 0.01 * peak

@@ -65,7 +65,11 @@ def test_work_precision_quick(tmp_path):
     bench("work_precision.py", "--quick", "--repeats", "1", "--json", str(path), "--csv", str(tmp_path / "wp.csv"),
           "--png", str(tmp_path / "wp.png"))
     report = json.loads(path.read_text())
-    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "backward-euler", "sdirk2"}
+    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "backward-euler", "sdirk2",
+                                   "explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)"}
+    for name in ("explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)"):  # the tolerance sweeps' rows
+        assert all({"integrator", "rtol", "N", "L2", "wall_s", "steps", "rejected"} <= set(r)
+                   for r in report["rows"][name])
     for name, rows in report["rows"].items():
         assert rows and all({"N", "dt", "L2", "wall_s"} <= set(r) for r in rows)
         assert all(0 < r["L2"] < 0.05 and r["wall_s"] > 0 for r in rows), name
@@ -75,7 +79,7 @@ def test_work_precision_quick(tmp_path):
     sd = {r["dt"]: r["L2"] for r in report["rows"]["sdirk2"]}
     assert sd[0.02] < 0.2 * be[0.01]
     assert len(report["kernels"]) >= 6 and (tmp_path / "wp.png").is_file()
-    assert (tmp_path / "wp.csv").read_text().startswith("integrator,N,dt,L2")
+    assert (tmp_path / "wp.csv").read_text().startswith("integrator,N,dt,rtol,L2")
 
 
 def test_guard_cost_quick(tmp_path):
@@ -85,3 +89,14 @@ def test_guard_cost_quick(tmp_path):
     bench("guard_cost.py", "--N", "32", "--steps", "20", "--repeats", "3", "--json", str(path))
     (row,) = json.loads(path.read_text())
     assert row["points"] > 300 and row["check_us"] > 0 and 0 <= row["speed_check_share"] < 0.1
+
+
+def test_tolerance_study_quick(tmp_path):
+    """The tolerance study's interface, and its point: rkc2's time error falls with the tolerance."""
+    path = tmp_path / "tol.json"
+    bench("tolerance.py", "--quick", "--only", "rkc2", "explicit-euler", "--json", str(path))
+    report = json.loads(path.read_text())
+    rows = {(r["integrator"], r["rtol"]): r for r in report["rows"]}
+    assert {"L2", "L2_time", "wall_s", "steps", "rejected", "dt_min", "dt_max"} <= set(rows["rkc2", 1e-3])
+    assert 3 < rows["rkc2", 1e-3]["L2_time"] / rows["rkc2", 1e-4]["L2_time"] < 30
+    assert report["references"]["32"]["L2_spatial"] > 0

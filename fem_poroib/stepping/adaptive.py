@@ -8,15 +8,26 @@ estimate of the step's local error (:meth:`~fem_poroib.stepping.schemes.Integrat
 The norm is dimensionally sound: the error of every coordinate of every owned point is divided
 by ``atol + rtol · max(|d⁰|, |d¹|)``, d the point's displacement from its reference position
 before and after the step (a length, like ``atol``), and the root mean square is taken over
-every point and every rank.  A step is accepted when the norm is at most 1.
+every point and every rank.  A step is accepted when the error measure is at most 1:
+
+* for a scheme whose estimate is the local error of the solution it keeps (explicit Euler,
+  rkc2): the error *per unit step*, the norm times τ/Δt with τ the run's length (``t_end``), so
+  that the local errors add up to about the tolerance at the end and the error at the end
+  follows the tolerance (each tenfold cut in rtol cuts it about tenfold);
+* for a scheme that keeps a higher-order solution than the one its estimate is of (Heun, with
+  its embedded Euler step): the error per step, whose local extrapolation gives the same
+  proportionality (Söderlind, Numer. Algorithms 31 (2002) 281–310).
 
 The controller is the PI controller of Gustafsson (1991) in the form of Hairer & Wanner
 (Solving ODEs II, Sec. IV.2, and their DOPRI codes):
 
     Δt_new = Δt · min(grow, max(shrink, safety · err_n^(−0.7/k) · err_{n−1}^(0.4/k)))
 
-with k = q + 1 for an error estimate of order q (the estimate is O(Δt^(q+1))), growth limited to 1
-right after a rejection, and a rejected step retried at Δt · max(shrink, safety · err^(−1/k)).
+with k the power of Δt in the error measure (q for the error per unit step of an estimate of
+order q, q + 1 for the error per step), growth limited to 1 right after a rejection, and a
+rejected step retried at Δt · max(shrink, safety · err^(−1/k)).  Its fixed point is an error
+measure of safety^(k/0.3) (0.70, 0.49, 0.35 for k = 1, 2, 3): the steps it settles on are inside
+the tolerance.
 """
 
 import math
@@ -26,7 +37,7 @@ from mpi4py import MPI
 
 from ..errors import check, is_real
 
-__all__ = ["ErrorNorm", "PIController", "default_atol"]
+__all__ = ["ErrorNorm", "PIController", "AdaptiveStepper", "default_atol"]
 
 
 def default_atol(system, rtol):
@@ -201,7 +212,8 @@ class AdaptiveStepper:
         system.set_state(saved)
         system.sync()
         big = max(d1, d2)
-        h1 = max(1e-6 * self.time_scale, 1e-3 * h0) if big <= 1e-15 else (0.01 / big) ** (1.0 / (self.integrator.error_order + 1))
+        q = self.integrator.error_order
+        h1 = max(1e-6 * self.time_scale, 1e-3 * h0) if big <= 1e-15 else (0.01 / big) ** (1.0 / (q + 1))
         return min(100 * h0, h1, self.limit())
 
     # --- one step -----------------------------------------------------------------------------

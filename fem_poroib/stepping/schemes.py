@@ -114,7 +114,7 @@ class FractionalStepEuler(Integrator):
     citation = "Strychalski, Copos, Lewis, Guy, J. Comput. Phys. 282 (2015), Sec. 2.4, eq. 39"
     order = 1
 
-    error_order = 1  # the difference from Heun's step, Δt/2 (V(Xⁿ⁺¹) − V(Xⁿ)), whose V(Xⁿ⁺¹) the next step reuses
+    error_order = 1  # against Heun's step: Δt/2 (V(Xⁿ⁺¹) − V(Xⁿ)), V(Xⁿ⁺¹) reused by the next step
 
     def stability_limit(self, rho):
         return 2.0 / rho
@@ -299,7 +299,7 @@ class RungeKuttaChebyshev(Integrator):
               None)
         return self.beta / rho
 
-    error_order = 2  # Sommeijer, Shampine & Verwer's estimate, 0.8 (Yⁿ − Yⁿ⁺¹) + 0.4 Δt (F(Yⁿ) + F(Yⁿ⁺¹))
+    error_order = 2  # Sommeijer, Shampine & Verwer: 0.8 (Yⁿ − Yⁿ⁺¹) + 0.4 Δt (F(Yⁿ) + F(Yⁿ⁺¹))
 
     def step(self, dt):
         self._step(dt)

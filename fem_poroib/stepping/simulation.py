@@ -51,10 +51,10 @@ class Simulation:
     ``dt=None`` takes a round value below ``safety`` times the integrator's stability limit
     (explicit schemes only).  With ``rtol`` (and ``atol``, a length) Δt is chosen step by step to
     keep the estimated local error within the tolerance (:mod:`fem_poroib.stepping.adaptive`);
-    ``dt`` is then the first step tried (default: chosen from the state).  ``checkpoint_every`` (steps) or ``checkpoint_interval`` (simulated
-    time) write ``checkpoint_path`` periodically; ``failure_path`` receives the last good state of
-    a failed run.  ``.npz`` checkpoints are gathered on rank 0, ``.ckpt`` folders are written by
-    every rank (:mod:`fem_poroib.io.checkpoint`); both atomically.
+    ``dt`` is then the first step tried (default: chosen from the state).  ``checkpoint_every`` (steps)
+    or ``checkpoint_interval`` (simulated time) write ``checkpoint_path`` periodically; ``failure_path``
+    receives the last good state of a failed run.  ``.npz`` checkpoints are gathered on rank 0,
+    ``.ckpt`` folders are written by every rank (:mod:`fem_poroib.io.checkpoint`); both atomically.
     """
 
     def __init__(self, system, integrator="explicit-euler", dt=None, *, safety=0.5, adapt_every=0.0,
