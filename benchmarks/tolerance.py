@@ -14,6 +14,7 @@ A tolerance is proportional when each tenfold cut in rtol cuts the time error by
 3 to 30; the ratios are printed per decade.  Wall time is the stepping loop's (one run each).
 
     python3 benchmarks/tolerance.py --json out/tolerance.json
+    python3 benchmarks/tolerance.py --grids 64 --only explicit-euler heun --tolerances 1e-3 1e-4 1e-5
     python3 benchmarks/tolerance.py --quick
 """
 
@@ -63,10 +64,15 @@ def main(argv=None):
     parser = ArgumentParser(prog="tolerance.py", description=__doc__.splitlines()[0])
     parser.add_argument("--grids", type=int, nargs="+", default=[64, 128])
     parser.add_argument("--only", nargs="+", choices=INTEGRATORS, default=list(INTEGRATORS))
+    parser.add_argument("--tolerances", type=float, nargs="+", default=list(TOLERANCES),
+                        help="the rtol values (default 1e-3 ... 1e-6)")
     parser.add_argument("--quick", action="store_true", help="N = 32, rtol 1e-3 and 1e-4 (what tests run)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    grids, tolerances = ([32], TOLERANCES[:2]) if args.quick else (args.grids, TOLERANCES)
+    grids, tolerances = ([32], TOLERANCES[:2]) if args.quick else (args.grids, tuple(args.tolerances))
+    for rtol in tolerances:
+        if not 0 < rtol < 1:
+            parser.error(f"argument --tolerances: must be in (0, 1), got {rtol}")
     for N in grids:
         if not (16 <= N <= 512 and N % 2 == 0):
             parser.error(f"argument --grids: grid sizes must be even and in [16, 512], got {N}")
