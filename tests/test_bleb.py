@@ -11,7 +11,6 @@ from helpers import launch
 
 from fem_poroib.cli import load_script
 from fem_poroib.io.paraview import read_vti, read_vtp
-from fem_poroib.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 
