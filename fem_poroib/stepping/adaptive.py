@@ -10,12 +10,14 @@ by ``atol + rtol · max(|d⁰|, |d¹|)``, d the point's displacement from its re
 before and after the step (a length, like ``atol``), and the root mean square is taken over
 every point and every rank.  A step is accepted when the error measure is at most 1:
 
-* for a scheme whose estimate is the local error of the solution it keeps (explicit Euler,
-  rkc2): the error *per unit step*, the norm times τ/Δt with τ the run's length (``t_end``), so
-  that the local errors add up to about the tolerance at the end and the error at the end
-  follows the tolerance (each tenfold cut in rtol cuts it about tenfold);
+* for a scheme whose estimate is the local error of the solution it keeps (explicit Euler, rkc2;
+  order q): the norm divided by rtol^(1/q).  Error-per-step control alone makes the error at
+  the end fall like rtol^(q/(q+1)); asking each step for rtol^(1/q) more restores proportionality
+  (each tenfold cut in rtol cuts the error about tenfold) and, unlike an error per unit step,
+  does not depend on the run's length, which would ask a long run's stiff first steps for more
+  than any Δt gives;
 * for a scheme that keeps a higher-order solution than the one its estimate is of (Heun, with
-  its embedded Euler step): the error per step, whose local extrapolation gives the same
+  its embedded Euler step): the norm itself, whose local extrapolation gives the same
   proportionality (Söderlind, Numer. Algorithms 31 (2002) 281–310).
 
 The controller is the PI controller of Gustafsson (1991) in the form of Hairer & Wanner
@@ -23,11 +25,10 @@ The controller is the PI controller of Gustafsson (1991) in the form of Hairer &
 
     Δt_new = Δt · min(grow, max(shrink, safety · err_n^(−0.7/k) · err_{n−1}^(0.4/k)))
 
-with k the power of Δt in the error measure (q for the error per unit step of an estimate of
-order q, q + 1 for the error per step), growth limited to 1 right after a rejection, and a
-rejected step retried at Δt · max(shrink, safety · err^(−1/k)).  Its fixed point is an error
-measure of safety^(k/0.3) (0.70, 0.49, 0.35 for k = 1, 2, 3): the steps it settles on are inside
-the tolerance.
+with k = q + 1 the power of Δt in the error measure, growth limited to 1 right after a
+rejection, and a rejected step retried at Δt · max(shrink, safety · err^(−1/k)).  Its fixed
+point is an error measure of safety^(k/0.3) (0.49, 0.35 for k = 2, 3): the steps it settles on
+are inside the tolerance.
 """
 
 import math
@@ -146,12 +147,12 @@ class AdaptiveStepper:
               f"{', '.join(_with_estimates())}", integrator.name)
         self.system, self.integrator = system, integrator
         self.norm = ErrorNorm(system, rtol, atol)
-        # The error per unit step (the norm times τ/Δt, O(Δt^q)) for a scheme whose estimate is its own
-        # local error, the error per step (O(Δt^(q+1))) for one that keeps a higher-order solution:
-        # either way the error at the end follows the tolerance (Söderlind, Numer. Algorithms 31 (2002)).
-        self.per_unit_step = not integrator.extrapolated
+        # the error per step, asked rtol^(1/q) more of for a scheme whose estimate is its own local error,
+        # so that the error at the end follows the tolerance (module docstring)
         q = integrator.error_order
-        self.controller = PIController(q if self.per_unit_step else q + 1)
+        self.scaled = not integrator.extrapolated
+        self.factor = self.norm.rtol ** (1.0 / q) if self.scaled else 1.0
+        self.controller = PIController(q + 1)
         self.explicit = not integrator.implicit
         self.capped = self.explicit and not integrator.uses_spectral_radius  # Δt below the stability limit
         self.time_scale = float(time_scale)
@@ -238,11 +239,9 @@ class AdaptiveStepper:
             kept[...] = b.structure.owned_state
 
     def judge(self, errors, dt):
-        """(error per unit step, what is wrong with the state or None) after an attempt of Δt (collective)."""
+        """(error measure, what is wrong with the state or None) after an attempt of Δt (collective)."""
         problem = self.system.state_check()
-        err = self.norm(errors, self._before) if problem is None else math.nan
-        if self.per_unit_step:
-            err *= self.time_scale / dt
+        err = self.norm(errors, self._before) / self.factor if problem is None else math.nan
         if problem is None and not math.isfinite(err):
             problem = "NaN/Inf in the error estimate"
         return err, problem
