@@ -238,8 +238,8 @@ class AdaptiveStepper:
         for kept, b in zip(self._before, self.system.bodies):
             kept[...] = b.structure.owned_state
 
-    def judge(self, errors, dt):
-        """(error measure, what is wrong with the state or None) after an attempt of Δt (collective)."""
+    def judge(self, errors):
+        """(error measure, what is wrong with the state or None) after an attempt (collective)."""
         problem = self.system.state_check()
         err = self.norm(errors, self._before) / self.factor if problem is None else math.nan
         if problem is None and not math.isfinite(err):

@@ -203,7 +203,7 @@ class Simulation:
             stepper.save()
             errors, end = self.integrator.attempt(dt, stepper.start)
             system.clock.t = t
-            err, problem = stepper.judge(errors, dt)
+            err, problem = stepper.judge(errors)
             if problem is None and err <= 1.0:
                 stepper.accept(dt, err, end, clipped)
                 control.shift_origin(t + dt, self.step_count + 1)
@@ -217,10 +217,7 @@ class Simulation:
             stepper = self.control.adaptive
             sizes = force_sizes(self.system)
             largest = max(sizes, key=sizes.get) if sizes else "none"
-            where = "not written (no output file given)"
-            if self.checkpoints.failure_path is not None:
-                self.checkpoint(self.checkpoints.failure_path)
-                where = str(self.checkpoints.failure_path)
+            where = self._write_failure()
         raise InstabilityError(
             f"the tolerance (rtol {stepper.norm.rtol:.3g}, atol {stepper.norm.atol:.3g}) cannot be met at step "
             f"{self.step_count} (t = {self.t:.6g}): dt fell to {stepper.smallest_tried:.3g} "
@@ -288,16 +285,20 @@ class Simulation:
         return [str(d) for d in data["differences"]]
 
     # --- failure ------------------------------------------------------------------------------
+    def _write_failure(self):
+        """Write the current (last good) state to the failure file, if any: where it went, as a phrase."""
+        if self.checkpoints.failure_path is None:
+            return "not written (no output file given)"
+        self.checkpoint(self.checkpoints.failure_path)
+        return str(self.checkpoints.failure_path)
+
     def _fail(self, what):
         with self._not_stepping():
             bad_step, bad_t = self.step_count, self.t
             first_unchecked = self.guard.kept_step + 1
             culprit = self.guard.restore()
             self.step_count = self.guard.kept_step
-            where = "not written (no output file given)"
-            if self.checkpoints.failure_path is not None:
-                self.checkpoint(self.checkpoints.failure_path)
-                where = str(self.checkpoints.failure_path)
+            where = self._write_failure()
             try:
                 limit = self.stable_dt()
                 dt_est = f"{limit:.3g}" if math.isfinite(limit) else \
