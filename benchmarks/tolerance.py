@@ -34,7 +34,7 @@ from fem_poroib.reference import RadialExact, normalized_errors  # noqa: E402
 
 T_END = 0.1
 TOLERANCES = (1e-3, 1e-4, 1e-5, 1e-6)
-INTEGRATORS = ("explicit-euler", "heun", "rkc2")
+INTEGRATORS = ("explicit-euler", "heun", "rkc2", "sdirk2")
 
 
 def reference_run(N):
@@ -54,9 +54,9 @@ def run(N, integrator, rtol, q_ref):
     total, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
     s = sim.control.adaptive.stats()
     return {"integrator": integrator, "rtol": rtol, "atol": s["atol"], "N": N, "L2": total, "L2_time": time_error,
-            "wall_s": sim.wall, "steps": s["accepted"], "rejected": s["rejected_accuracy"] + s["rejected_stability"],
+            "wall_s": sim.wall, "steps": s["accepted"], "rejected": s["rejected"],
             "dt_min": s["dt_min"], "dt_max": s["dt_max"], "limit_dt": 0.9 * sim.integrator.stability_limit(sim.rho)
-            if integrator != "rkc2" else None}
+            if integrator in ("explicit-euler", "heun") else None}
 
 
 def main(argv=None):

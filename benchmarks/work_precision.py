@@ -78,7 +78,7 @@ def one(N, integrator, dt, kernel, repeats, rtol=None):
            "steps": sim.step_count, "runs": repeats, "kernel": kernel}
     if rtol:
         s = sim.control.adaptive.stats()
-        row.update(rtol=rtol, rejected=s["rejected_accuracy"] + s["rejected_stability"], dt_min=s["dt_min"],
+        row.update(rtol=rtol, rejected=s["rejected"], dt_min=s["dt_min"],
                    dt_max=s["dt_max"])
     if sim.integrator.implicit:
         row["newton"] = sim.integrator.stats()

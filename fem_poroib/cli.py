@@ -241,7 +241,9 @@ def step_summary(sim):
     s = stepper.stats()
     span = f"dt {s['dt_min']:.3g} to {s['dt_max']:.3g}" if s["accepted"] else "no step accepted"
     return (f"error-controlled (rtol {s['rtol']:.3g}, atol {s['atol']:.3g}): {s['accepted']} steps accepted, "
-            f"{s['rejected_accuracy']} rejected for accuracy and {s['rejected_stability']} for stability, {span}")
+            f"{s['rejected_accuracy']} rejected for accuracy and {s['rejected_stability']} for stability"
+            + (f", {s['rejected_convergence']} for the solver's convergence" if s["rejected_convergence"] else "")
+            + f", {span}")
 
 
 def add_integrator_argument(parser):

@@ -144,8 +144,8 @@ def test_bad_tolerances_are_refused():
                             (1e-3, 0.0, "atol"), (1e-3, math.nan, "atol")):
         with pytest.raises(ParameterError, match=f"^{key}:"):
             Simulation(system, "rkc2", rtol=rtol, atol=atol, t_end=1.0)
-    with pytest.raises(ParameterError, match="^rtol: integrator sdirk2 has no error estimate"):
-        radial.setup(N=16, integrator="sdirk2", dt=1e-3, rtol=1e-3, t_end=1.0)
+    with pytest.raises(ParameterError, match="^rtol: integrator backward-euler has no error estimate"):
+        radial.setup(N=16, integrator="backward-euler", dt=1e-3, rtol=1e-3, t_end=1.0)
     with pytest.raises(ParameterError, match="^atol: an absolute tolerance needs rtol"):
         Simulation(system, "rkc2", dt=1e-3, atol=1e-3, t_end=1.0)
 
@@ -206,3 +206,99 @@ def test_the_controller_resolves_the_initial_layer(tmp_path):
             assert summary["adaptive"]["accepted"] == summary["steps"] and summary["adaptive"]["rtol"] == 1e-2
     peak = np.abs(curves["layered"]).max()
     assert np.abs(curves["adaptive"] - curves["layered"]).max() < 0.01 * peak
+
+
+def test_sdirk2_estimate_is_second_order_and_filtered_by_the_stage_matrix():
+    """SDIRK2's estimate (the embedded first-order solution's difference) falls like Δt² on the
+    disk in the fluid, and its network part is the raw difference seen through the stage matrix:
+    (ξw/(γΔt) + d²E/dq²) ẽ = ξw/(γΔt) e, checked by multiplying back with the Hessian assembled at
+    the end of the step (to 1e-3: the kept factorisation is of the Hessian at the state where the
+    step's Newton iteration last factorised, a little earlier)."""
+    from petsc4py import PETSc
+
+    from fem_poroib import compat
+
+    estimates = []
+    for h in (3.125e-4, 1.5625e-4):
+        sim, _ = radial.setup(N=16, integrator="sdirk2", dt=h, rtol=1e-3, t_end=1.0)
+        errors, _ = sim.integrator.attempt(h)
+        estimates.append(float(np.sqrt(np.mean(errors[0] ** 2))))
+    assert abs(estimates[0] / estimates[1] / 4 - 1) < 0.05, estimates
+
+    sim, _ = radial.setup(N=16, integrator="sdirk2", dt=0.1, rtol=1e-3, t_end=1.0)
+    integ = sim.integrator
+    raw = {}
+    filtered = integ.newton.filtered
+    integ.newton.filtered = lambda e, a_dt: raw.setdefault("e", e.copy()) is not None and filtered(e, a_dt)
+    errors, _ = integ.attempt(0.1)
+    newton, a_dt = integ.newton, integ.gamma * 0.1
+    H = compat.create_matrix(integ.energy.stiffness_form())
+    compat.assemble_matrix_into(H, integ.energy.stiffness_form())
+    H.assemble()
+    x, y = H.createVecRight(), H.createVecLeft()
+    x.array[:] = errors[integ.body].reshape(-1)
+    H.mult(x, y)
+    back = (newton._drag_w * errors[integ.body].reshape(-1) / a_dt + y.array) * a_dt / newton._drag_w
+    e = raw["e"].reshape(-1)
+    assert np.linalg.norm(back - e) < 1e-3 * np.linalg.norm(e)
+    assert np.linalg.norm(errors[integ.body]) < 0.9 * np.linalg.norm(e)  # the stiff part is damped
+    assert isinstance(H, PETSc.Mat)
+
+
+def test_sdirk2_global_error_follows_the_tolerance():
+    """The disk in the fluid (N = 16) to t = 0.05 against Heun at a tenth of the explicit step: each
+    tenfold cut in rtol cuts sdirk2's error by 3-30."""
+    from fem_poroib.reference import normalized_errors
+
+    auto = radial.setup(N=16)[0].dt
+    ref, problem = radial.setup(N=16, integrator="heun", dt=auto / 10)
+    ref.advance_to(0.05)
+    q_ref = ref.system.network.q_owned.copy()
+    errs = []
+    for rtol in (1e-3, 1e-4, 1e-5):
+        sim, _ = radial.setup(N=16, integrator="sdirk2", rtol=rtol, t_end=0.05)
+        sim.advance_to(0.05)
+        net = sim.system.network
+        errs.append(normalized_errors(net.q_owned, q_ref, net.dA, problem.q_max, comm=net.comm)["L2"])
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(3 < r < 30 for r in ratios), (errs, ratios)
+
+
+def test_a_newton_failure_is_a_rejection_and_the_run_goes_on():
+    """An implicit stage whose Newton iteration fails (made to, once) rejects the attempt, puts the
+    state back and retries at a quarter of the step; counted apart from the other rejections."""
+    from fem_poroib.stepping.implicit import NewtonFailure
+
+    sim, _ = radial.setup(N=16, integrator="sdirk2", rtol=1e-3, t_end=0.01)
+    sim.advance(2)
+    newton = sim.integrator.newton
+    solve, calls = newton.solve, []
+
+    def failing_once(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise NewtonFailure("made to fail")
+        return solve(*args)
+
+    newton.solve = failing_once
+    stepper = sim.control.adaptive
+    dt = stepper.dt
+    sim.advance(1)
+    s = stepper.stats()
+    assert s["rejected_convergence"] == 1 and s["rejected"] == 1 and s["accepted"] == 3
+    assert stepper.smallest_tried == dt and sim.step_count == 3
+
+
+def test_a_failed_check_in_an_adaptive_run_names_the_time_of_the_kept_state():
+    """After steps of varying length, a failed check puts back the last checked state and reports
+    its time (not one computed from the last step's length)."""
+    system, curve = relaxing_circle()
+    sim = Simulation(system, "rkc2", rtol=1e-4, atol=1e-7, t_end=0.5)
+    sim.advance(3)  # checked at its last step
+    kept_t = sim.t
+    sim.guard.check = lambda step, t: "made to fail"
+    with pytest.raises(InstabilityError, match=rf"last good state \(step 3, t = {kept_t:.6g}\)"):
+        sim.advance(4)
+    stepper = sim.control.adaptive
+    assert stepper.dt_max > 1.5 * stepper.dt_min  # the steps did vary
+    assert sim.t == kept_t and sim.step_count == 3

@@ -126,6 +126,7 @@ class PIController:
         self.just_rejected = bool(int(data["just_rejected"]))
 
 
+HOLD = 1.2  # an implicit scheme keeps Δt (and its factorisation) for proposals up to this ratio larger
 RHO_EVERY = 25  # accepted steps between the warm-started re-estimates of ρ (as the RKC code does)
 FLOOR = 1e-9  # a Δt below this fraction of the run's time (10⁹ steps) ends it: the tolerance cannot be met
 
@@ -161,7 +162,8 @@ class AdaptiveStepper:
         self._vector = None  # ρ's eigenvector: warm start of the next estimate
         self.rho = None
         self.since_rho = 0
-        self.accepted = self.rejected_accuracy = self.rejected_stability = 0
+        self.accepted = self.rejected_accuracy = self.rejected_stability = self.rejected_convergence = 0
+        self._solver_failures = set()
         self.dt_min, self.dt_max = math.inf, 0.0
         self.smallest_tried = math.inf
         self._saved = system.copy_state()
@@ -238,8 +240,11 @@ class AdaptiveStepper:
         for kept, b in zip(self._before, self.system.bodies):
             kept[...] = b.structure.owned_state
 
-    def judge(self, errors):
-        """(error measure, what is wrong with the state or None) after an attempt (collective)."""
+    def judge(self, errors, failure=None):
+        """(error measure, what is wrong with the state or None) after an attempt (collective);
+        ``failure``: why the attempt could not finish (an implicit stage's solver did not converge)."""
+        if failure is not None:
+            return math.nan, failure
         problem = self.system.state_check()
         err = self.norm(errors, self._before) / self.factor if problem is None else math.nan
         if problem is None and not math.isfinite(err):
@@ -247,8 +252,14 @@ class AdaptiveStepper:
         return err, problem
 
     def accept(self, dt, err, end, clipped):
-        """Take the step: the next proposal (a step cut short at a stop keeps the proposal it had)."""
+        """Take the step: the next proposal (a step cut short at a stop keeps the proposal it had).
+
+        An implicit scheme holds Δt where the proposal is only a little larger (it keeps its
+        factorisation, as RADAU5 does for ratios in [1, 1.2]) and does not grow it after a step
+        whose Newton iteration converged slowly."""
         proposal = self.controller.accept(dt, err)
+        if self.integrator.implicit and (dt <= proposal <= HOLD * dt or self.integrator.converging_slowly()):
+            proposal = min(proposal, dt)
         self.dt = max(proposal, self.dt) if clipped else proposal
         self.start = end
         self.accepted += 1
@@ -257,13 +268,21 @@ class AdaptiveStepper:
         if self.explicit and self.since_rho >= RHO_EVERY:
             self.estimate_rho()
 
+    def fail(self, why):
+        """An attempt its solver could not finish (collective, on every rank): what to judge it by."""
+        self._solver_failures.add(why)
+        return why
+
     def reject(self, dt, err, problem):
         """Put the state back and propose a smaller Δt; False if it would fall below the floor."""
         self.system.set_state(self._saved)
         self.system.sync()
         self.smallest_tried = min(self.smallest_tried, dt)
         if problem is not None:
-            self.rejected_stability += 1
+            if problem in self._solver_failures:
+                self.rejected_convergence += 1
+            else:
+                self.rejected_stability += 1
             self.controller.just_rejected = True
             self.dt = 0.25 * dt
             if self.explicit:
@@ -274,9 +293,13 @@ class AdaptiveStepper:
         return self.dt >= self.floor
 
     # --- records and checkpoints -----------------------------------------------------------
+    @property
+    def rejected(self):
+        return self.rejected_accuracy + self.rejected_stability + self.rejected_convergence
+
     def stats(self):
-        return {"accepted": self.accepted, "rejected_accuracy": self.rejected_accuracy,
-                "rejected_stability": self.rejected_stability,
+        return {"accepted": self.accepted, "rejected": self.rejected, "rejected_accuracy": self.rejected_accuracy,
+                "rejected_stability": self.rejected_stability, "rejected_convergence": self.rejected_convergence,
                 "dt_min": self.dt_min if self.accepted else None, "dt_max": self.dt_max if self.accepted else None,
                 "rtol": self.norm.rtol, "atol": self.norm.atol}
 
@@ -285,6 +308,7 @@ class AdaptiveStepper:
                 "adaptive_since_rho": self.since_rho, "adaptive_accepted": self.accepted,
                 "adaptive_rejected_accuracy": self.rejected_accuracy,
                 "adaptive_rejected_stability": self.rejected_stability,
+                "adaptive_rejected_convergence": self.rejected_convergence,
                 "adaptive_dt_min": self.dt_min, "adaptive_dt_max": self.dt_max,
                 **{"adaptive_" + k: v for k, v in self.controller.state().items()}}
 
@@ -298,6 +322,7 @@ class AdaptiveStepper:
         self.accepted = int(data["adaptive_accepted"])
         self.rejected_accuracy = int(data["adaptive_rejected_accuracy"])
         self.rejected_stability = int(data["adaptive_rejected_stability"])
+        self.rejected_convergence = int(data.get("adaptive_rejected_convergence", 0))
         self.dt_min, self.dt_max = float(data["adaptive_dt_min"]), float(data["adaptive_dt_max"])
         self.controller.set_state({k: data["adaptive_" + k] for k in ("previous", "just_rejected")})
         self.start = None

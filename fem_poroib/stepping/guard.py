@@ -36,7 +36,7 @@ class Guard:
         self._flat = [a.reshape(-1) for a in system.state_arrays()]
         self._kept_flat = [a.reshape(-1) for a in self.kept]
         self._spare_flat = [a.reshape(-1) for a in self._spare]
-        self.kept_step = 0
+        self.kept_step, self.kept_t = 0, 0.0  # the step and the time of the last good state
         self.parallel = system.comm.size > 1
         self.n_bodies = len(system.bodies)  # the first arrays of the state are the bodies' positions
         # the fluid's grid spacing, else the finest structure's point spacing
@@ -46,13 +46,13 @@ class Guard:
     def due(self, step):
         return step - self.kept_step >= self.every
 
-    def check(self, step):
-        """Check the state at ``step`` (collective): None and keep it, or what is wrong."""
+    def check(self, step, t):
+        """Check the state at ``step`` (time ``t``; collective): None and keep it, or what is wrong."""
         problem = self.system.state_check() or self._copy_and_check_speed(step)  # the speed only of a finite state
         if problem is None:
             self.kept, self._spare = self._spare, self.kept
             self._kept_flat, self._spare_flat = self._spare_flat, self._kept_flat
-            self.kept_step = step
+            self.kept_step, self.kept_t = step, t
         return problem
 
     def _copy_and_check_speed(self, step):
@@ -77,11 +77,11 @@ class Guard:
         return (f"a structure's points moved {moved / steps:.3g} per step, more than the grid spacing "
                 f"{self.speed_limit:.3g} (blowing up)")
 
-    def keep(self, step):
-        """Take the current state as the last good one, at ``step``."""
+    def keep(self, step, t):
+        """Take the current state as the last good one, at ``step`` (time ``t``)."""
         for saved, current in zip(self._kept_flat, self._flat):
             saved[:] = current
-        self.kept_step = step
+        self.kept_step, self.kept_t = step, t
 
     def restore(self):
         """Put the last good state back (collective); returns :func:`blame`'s phrase for the bad one."""

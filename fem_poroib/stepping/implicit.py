@@ -55,6 +55,7 @@ __all__ = ["NewtonFailure", "NetworkNewton", "ImplicitIntegrator", "BackwardEule
 
 COUPLINGS = ("lagged", "iterated")
 OPTIONS_PREFIX = "fem_poroib_newton_"
+SLOW_NEWTON = 4  # Newton iterations of one solve above which an error-controlled run holds Δt
 
 
 class NewtonFailure(InstabilityError):
@@ -103,6 +104,7 @@ class NetworkNewton:
         self._shift = None  # ξ/(aΔt) the current factorisation was built with
         self._stale = True
         self.stats = {"solves": 0, "iterations": 0, "factorizations": 0, "residuals": 0}
+        self.last_iterations = 0  # Newton iterations of the last solve
         self.seconds = 0.0
 
     def _norm(self, a):
@@ -117,6 +119,23 @@ class NetworkNewton:
         self._shift, self._stale = shift, False
         self.stats["factorizations"] += 1
 
+    def filtered(self, error, a_dt):
+        """(ξw/(aΔt) + d²E/dq²)⁻¹ ξw/(aΔt) e for an error estimate e of the owned nodes, (n_owned, d)
+        (collective): the estimate seen through the stage's own linearisation, (I − aΔt J)⁻¹ e, which
+        leaves the slow modes as they are and damps the stiff ones the L-stable stages damp
+        (Hairer & Wanner II, Sec. IV.8, after Shampine).  Uses the kept factorisation if it was
+        built with this aΔt, else factorises at the current state."""
+        tick = time.perf_counter()
+        shift = 1.0 / a_dt
+        if self._stale or shift != self._shift:
+            self.network.update_ghosts()
+            self._refactor(shift)
+        e = np.asarray(error, dtype=float)
+        self._r.array[:] = self._drag_w * shift * e.reshape(-1)
+        self.ksp.solve(self._r, self._dq)
+        self.seconds += time.perf_counter() - tick
+        return self._dq.array.reshape(e.shape).copy()
+
     def solve(self, qZ, a_dt):
         """Overwrite the network's owned displacement (the initial guess) with the solution of (1)."""
         tick = time.perf_counter()
@@ -127,6 +146,7 @@ class NetworkNewton:
         if shift != self._shift:
             self._stale = True
         self.stats["solves"] += 1
+        self.last_iterations = 0
         previous = None
         for it in range(self.max_iterations + 1):
             net.update_ghosts()
@@ -159,6 +179,7 @@ class NetworkNewton:
                                     f"(KSP reason {self.ksp.getConvergedReason()})")
             q -= self._dq.array
             self.stats["iterations"] += 1
+            self.last_iterations += 1
             previous = rnorm
         net.update_ghosts()
         self.seconds += time.perf_counter() - tick
@@ -192,10 +213,16 @@ class ImplicitIntegrator(Integrator):
         self.inv_drag_w = system.mobility(self.body)
         self.newton = NetworkNewton(b.structure, self.energy, self.drag, rtol=rtol)
         self.picard_iterations = 0
+        self.step_iterations = 0  # the most Newton iterations of one solve in the last step
 
     def stability_limit(self, rho):
         """No explicit limit from the network's elasticity; the explicit half keeps the fluid's (not estimated here)."""
         return math.inf
+
+    def converging_slowly(self):
+        """True if a Newton solve of the last step took more than ``SLOW_NEWTON`` iterations: the
+        error controller then does not let Δt grow (the Newton iteration count as a second signal)."""
+        return self.step_iterations > SLOW_NEWTON
 
     # --- pieces of a step -------------------------------------------------------------
     def _split(self):
@@ -215,6 +242,7 @@ class ImplicitIntegrator(Integrator):
         self.system.sync()
         target = base[self.body] + a_dt * fX[self.body]
         self.newton.solve(target, a_dt)
+        self.step_iterations = max(self.step_iterations, self.newton.last_iterations)
 
     def _fully_implicit_stage(self, base, a_dt, fX, tau, t_start):
         """Y = base + aΔt (f_X(Y) + f_I(Y)) by Picard iteration on f_X; returns (f_X, f_I) at Y."""
@@ -277,11 +305,30 @@ class SDIRK2(ImplicitIntegrator):
     order = 2
     gamma = 1.0 - 1.0 / math.sqrt(2.0)
 
+    error_order = 1  # the embedded first-order solution (below): its difference is O(Δt²)
+    extrapolated = True  # the step keeps the second-order solution
+
     def step(self, dt):
+        self._step(dt)
+
+    def attempt(self, dt, start=None):
+        """A step with the difference from an embedded first-order solution as its error estimate:
+
+        lagged, Ŷ = Yⁿ + Δt (f_X(Yⁿ) + f_I(Y₂)) (explicit Euler in f_X, and the first stage's f_I):
+            Yⁿ⁺¹ − Ŷ = Δt (1 − δ)(f_X(Y₂) − f_X(Yⁿ)) + γΔt (f_I(Y₃) − f_I(Y₂));
+        iterated, Ŷ = Yⁿ + Δt f(Y₂):  Yⁿ⁺¹ − Ŷ = γΔt (f(Y₃) − f(Y₂)).
+
+        On the network the estimate is filtered through the stages' linearisation, (I − γΔt J)⁻¹,
+        as for any stiffly accurate SDIRK pair: raw, its stiff components tend to (1 − γ)/γ Yⁿ
+        instead of 0 as Δt grows, which would hold Δt to the explicit limit."""
+        return self._step(dt, estimate=True), None
+
+    def _step(self, dt, estimate=False):
         system = self.system
         g = self.gamma
         t_start = system.clock.t
         Y0 = [x.copy() for x in system.owned_states()]
+        self.step_iterations = 0
         system.begin_step()
         if self.coupling == "lagged":
             delta = 1.0 - 1.0 / (2.0 * g)
@@ -293,10 +340,18 @@ class SDIRK2(ImplicitIntegrator):
             base = [y0 + (1.0 - g) * dt * fi for y0, fi in zip(Y0, fI2)]
             fX = [(delta * a + (1.0 - delta) * b) / g for a, b in zip(fX1, fX2)]  # so that base + γΔt fX is right
             self._implicit_stage(base, g * dt, fX)  # Y₃ = Yⁿ + Δt(δ f̂₁ + (1−δ) f̂₂ + (1−γ) f_I(Y₂) + γ f_I(Y₃))
+            if estimate:
+                errors = [((1.0 - delta) * dt) * (b - a) for a, b in zip(fX1, fX2)]
+                errors[self.body] += (g * dt) * (self.energy.latest * self.inv_drag_w - fI2[self.body])
         else:
             fX, _ = self._split()
             fX2, fI2 = self._fully_implicit_stage(Y0, g * dt, fX, g * dt, t_start)  # Y₂ = Yⁿ + γΔt f(Y₂)
             base = [y0 + (1.0 - g) * dt * (a + b) for y0, a, b in zip(Y0, fX2, fI2)]
-            self._fully_implicit_stage(base, g * dt, fX2, dt, t_start)  # Y₃ = Yⁿ + (1−γ)Δt f(Y₂) + γΔt f(Y₃)
+            fX3, fI3 = self._fully_implicit_stage(base, g * dt, fX2, dt, t_start)  # Y₃ = Yⁿ + (1−γ)Δt f(Y₂) + γΔt f(Y₃)
+            if estimate:
+                errors = [(g * dt) * ((a3 + b3) - (a2 + b2)) for a2, b2, a3, b3 in zip(fX2, fI2, fX3, fI3)]
+        if estimate:
+            errors[self.body] = self.newton.filtered(errors[self.body], g * dt)
         system.clock.t = t_start
         system.finish_step(dt)
+        return errors if estimate else None

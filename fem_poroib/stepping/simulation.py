@@ -188,7 +188,7 @@ class Simulation:
         if self.progress.every:
             stepper = self.control.adaptive
             self.progress.tick(time.perf_counter(), self.step_count, self.t, self.dt,
-                               None if stepper is None else stepper.rejected_accuracy + stepper.rejected_stability)
+                               None if stepper is None else stepper.rejected)
         return True
 
     def _attempt(self, t, t_stop):
@@ -201,9 +201,13 @@ class Simulation:
                 stepper.smallest_tried = min(stepper.smallest_tried, dt)
                 self._give_up(dt, math.nan, None)
             stepper.save()
-            errors, end = self.integrator.attempt(dt, stepper.start)
+            failure = None
+            try:
+                errors, end = self.integrator.attempt(dt, stepper.start)
+            except NewtonFailure as exc:  # raised on every rank together: a rejection, retried at a shorter step
+                errors, end, failure = None, None, stepper.fail(str(exc))
             system.clock.t = t
-            err, problem = stepper.judge(errors)
+            err, problem = stepper.judge(errors, failure)
             if problem is None and err <= 1.0:
                 stepper.accept(dt, err, end, clipped)
                 control.shift_origin(t + dt, self.step_count + 1)
@@ -227,7 +231,7 @@ class Simulation:
             + f"; the largest force: {largest} ({sizes.get(largest, 0.0):.3g}); last good state: {where}")
 
     def _check(self):
-        problem = self.guard.check(self.step_count)
+        problem = self.guard.check(self.step_count, self.t)
         if problem is not None:
             self._fail(problem)
 
@@ -281,7 +285,7 @@ class Simulation:
         self.step_count = int(data["steps"])
         self.checkpoints.schedule(self.control.dt, by_time=self.control.adaptive is not None, t=self.t)
         self.system.clock.t = self.t
-        self.guard.keep(self.step_count)
+        self.guard.keep(self.step_count, self.t)
         return [str(d) for d in data["differences"]]
 
     # --- failure ------------------------------------------------------------------------------
@@ -298,6 +302,7 @@ class Simulation:
             first_unchecked = self.guard.kept_step + 1
             culprit = self.guard.restore()
             self.step_count = self.guard.kept_step
+            self.control.shift_origin(self.guard.kept_t, self.step_count)  # steps of varying length: the kept time
             where = self._write_failure()
             try:
                 limit = self.stable_dt()
