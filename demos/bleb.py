@@ -68,7 +68,7 @@ def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_
     ``integrator``, ``rtol``, ``atol``), built: (built scene, Simulation, Recorder).  ``t_end`` and ``dt`` default to the scene's; ``run`` holds
     further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``, ``failure_path``)."""
     check((model, reading) in SCENES, "model", f"must be one of {MODELS} read {READINGS}", (model, reading))
-    scene = load_scene(SCENES[model, reading], scene_changes(sets, integrator, rtol, atol))
+    scene = load_scene(SCENES[model, reading], scene_changes(sets, integrator, rtol, atol, dt))
     t_end = final_time(scene.time.t_end if t_end is None else t_end)
     dt = scene.time.dt if dt is None else dt
     if dt is not None:

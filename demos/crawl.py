@@ -66,7 +66,7 @@ def setup(model="poroelastic", sets=(), integrator=None, periods=2.0, dt=None, c
     ``"auto"`` (half the estimated stable step) or None (the scene's; with a tolerance, the first step
     tried); ``run`` holds further :class:`~fem_poroib.stepping.Simulation` keywords (``progress_every``,
     ``failure_path``)."""
-    scene = load_scene(SCENES[model], scene_changes(sets, integrator, rtol, atol))
+    scene = load_scene(SCENES[model], scene_changes(sets, integrator, rtol, atol, dt))
     check(math.isfinite(periods) and periods > 0, "periods", "must be finite and > 0", periods)
     t_end = periods * scene.adhesions[0].period
     dt = scene.time.dt if dt is None else time_step(dt, t_end, "run length")

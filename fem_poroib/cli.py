@@ -264,7 +264,8 @@ def add_tolerance_arguments(parser):
 
 def add_set_argument(parser):
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
-                        help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25")
+                        help="change one scene value before validation (repeatable), e.g. links.0.k=1251.25; "
+                        "KEY=none removes it (its default applies, e.g. time.rtol=none for fixed steps)")
 
 
 def add_scene_arguments(parser, scenes, default):
@@ -294,10 +295,13 @@ def scene_overrides(items):
     return pairs
 
 
-def scene_changes(sets, integrator=None, rtol=None, atol=None):
-    """The scene overrides of ``--set KEY=VALUE`` items and of ``--integrator``, ``--rtol`` and
-    ``--atol`` (if given; a tolerance replaces the scene's initial layer, which the controller resolves)."""
-    changes = list(sets)
+def scene_changes(sets, integrator=None, rtol=None, atol=None, dt=None):
+    """The scene overrides of ``--set KEY=VALUE`` items and of ``--integrator``, ``--rtol``, ``--atol``
+    and ``--dt`` (if given).  A tolerance replaces the scene's initial layer (the controller resolves
+    it); a ``--dt`` without ``--rtol`` asks for fixed steps of that length, so it also removes the
+    scene's tolerance."""
+    changes = ["time.rtol=none", "time.atol=none"] if dt is not None and rtol is None else []  # a --set may still give one
+    changes += list(sets)
     if integrator:
         changes.append(f'time.integrator="{integrator}"')
     if rtol is not None:

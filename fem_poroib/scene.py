@@ -500,7 +500,8 @@ def _make(cls, data, where, lines, extra=None):
 
 
 def _override(data, key, text):
-    """Set ``data[a][b]...`` for ``key`` = "a.b.c" (integers index [[arrays]]) to the TOML value ``text``."""
+    """Set ``data[a][b]...`` for ``key`` = "a.b.c" (integers index [[arrays]]) to the TOML value ``text``;
+    the bare word ``none`` removes the key (its default applies: ``time.rtol=none`` runs fixed steps)."""
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -514,7 +515,10 @@ def _override(data, key, text):
             raise ParameterError("set", f"{key}: the scene has no {part!r} here", text) from None
     if not isinstance(node, dict) or (isinstance(last, int)):
         raise ParameterError("set", f"{key}: must name a key of a table", text)
-    node[last] = value
+    if value == "none":
+        node.pop(last, None)
+    else:
+        node[last] = value
 
 
 def _read_text(path):

@@ -155,7 +155,7 @@ def test_poroelastic_scene_restart_under_mpi(tmp_path):
     """Network, curves and links in 2 ranks: a restarted run matches an uninterrupted one."""
     scene = str(DEMOS / "bleb_poroelastic_literal.toml")
     straight, half, rest = tmp_path / "s.npz", tmp_path / "h.npz", tmp_path / "r.npz"
-    common = ["--set", "time.dt=4e-5", "--progress", "0"]
+    common = ["--set", "time.dt=4e-5", "--set", "time.rtol=none", "--progress", "0"]  # fixed steps
     assert cli("run", scene, "--t-end", "0.004", "--checkpoint", str(straight), *common, nproc=2).returncode == 0
     assert cli("run", scene, "--t-end", "0.002", "--checkpoint", str(half), *common, nproc=2).returncode == 0
     r = cli("run", scene, "--t-end", "0.004", "--restart", str(half), "--checkpoint", str(rest), *common, nproc=2)
@@ -279,3 +279,17 @@ def test_long_links_are_refused_unless_allowed(tmp_path):
     scene = load_scene(allowed)
     assert scene.links[0].max_initial_length == 6.0 and load_scene(allowed) == scene
     assert len(build(scene, MPI.COMM_WORLD).links[0].ia) == 249
+
+
+def test_set_none_removes_a_key(tmp_path):
+    """``--set KEY=none`` removes a key (its default applies); a ``--dt`` without ``--rtol`` asks a
+    scene with a tolerance for fixed steps, and a ``--set`` may still give one."""
+    from fem_poroib.cli import scene_changes
+
+    scene = DEMOS / "bleb_poroelastic_per_point.toml"
+    assert load_scene(scene).time.rtol == 1e-2
+    fixed = load_scene(scene, scene_changes(["time.rtol=none", "time.dt=1e-3"]))
+    assert fixed.time.rtol is None and fixed.time.dt == 1e-3
+    assert load_scene(scene, scene_changes([], dt=1e-3)).time.rtol is None
+    assert load_scene(scene, scene_changes(["time.rtol=1e-3"], dt=1e-3)).time.rtol == 1e-3
+    assert load_scene(scene, scene_changes([], rtol=1e-4, dt=1e-3)).time.rtol == 1e-4
