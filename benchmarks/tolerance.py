@@ -16,8 +16,17 @@ A tolerance is proportional when each tenfold cut in rtol cuts the time error by
     python3 benchmarks/tolerance.py --json out/tolerance.json
     python3 benchmarks/tolerance.py --grids 64 --only explicit-euler heun --tolerances 1e-3 1e-4 1e-5
     python3 benchmarks/tolerance.py --quick
+
+``--hard``: the stiffest cases of the hard-case matrix (`benchmarks/stability.py`: the nearly
+incompressible κ_E/μ_E = 1000, the small drag ξ = 0.01, N = 128: those with the smallest explicit
+limit) over half the slowest relaxation time ξR²/(2μ_E + λ_E), each adaptive integrator at
+rtol 1e-3 and 1e-4, the error relative to the motion against Heun at an eighth of the predicted
+explicit limit 2/λ, beside forward Euler at half of it (the fixed-step path's cost).
+
+    python3 benchmarks/tolerance.py --hard --json out/tolerance_hard.json
 """
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -59,6 +68,57 @@ def run(N, integrator, rtol, q_ref):
             if integrator in ("explicit-euler", "heun") else None}
 
 
+HARD_CASES = ("kappa/mu = 1000", "xi = 0.01", "N = 128")
+
+
+def hard_cases(names, tolerances, say):
+    """The ``--hard`` study (module docstring): one row per case and integrator/tolerance."""
+    import numpy as np
+
+    import stability  # benchmarks/, this script's folder
+    from fem_poroib.stepping import Simulation, elastic_spectral_radius
+
+    rows = []
+    comm = MPI.COMM_WORLD
+    for case in [c for c in stability.CASES if c["name"] in HARD_CASES]:
+        system, force, q0, _, _ = stability.build(case, comm)
+        K = 2 * stability.MU_E + stability.MU_E * (case["kappa_ratio"] - 1.0)
+        t_end = 0.5 * case["xi"] * stability.R ** 2 / K
+        stability.reset(system, q0, 0.0)
+        limit = 2.0 / elastic_spectral_radius(system.network, force, case["xi"])
+
+        def final(integrator, **kw):
+            stability.reset(system, q0, 0.0)
+            sim = Simulation(system, integrator, t_end=t_end, check_every=10, **kw)
+            sim.advance_to(t_end)
+            return system.network.q_owned.copy(), sim
+
+        q_ref, ref = final("heun", dt=limit / 8)
+        motion = math.sqrt(comm.allreduce(float(np.sum((q_ref - q0[: len(q_ref)]) ** 2)), op=MPI.SUM))
+
+        def error(q):
+            return math.sqrt(comm.allreduce(float(np.sum((q - q_ref) ** 2)), op=MPI.SUM)) / motion
+
+        q_e, euler = final("explicit-euler", dt=limit / 2)
+        say(f"{case['name']}: t_end = {t_end:.3g}, explicit limit 2/lambda = {limit:.3g}; reference heun "
+            f"{ref.step_count} steps {ref.wall:.2f} s; forward Euler at limit/2: error {error(q_e):.2e}, "
+            f"{euler.step_count} steps, {euler.wall:.2f} s")
+        rows.append({"case": case["name"], "integrator": "explicit-euler", "rtol": None, "dt": limit / 2,
+                     "error": error(q_e), "wall_s": euler.wall, "steps": euler.step_count, "rejected": 0,
+                     "t_end": t_end, "limit_dt": limit})
+        for name in names:
+            for rtol in tolerances:
+                q, sim = final(name, rtol=rtol)
+                s = sim.control.adaptive.stats()
+                rows.append({"case": case["name"], "integrator": name, "rtol": rtol, "error": error(q),
+                             "wall_s": sim.wall, "steps": s["accepted"], "rejected": s["rejected"],
+                             "dt_min": s["dt_min"], "dt_max": s["dt_max"], "t_end": t_end, "limit_dt": limit})
+                say(f"  {name:15s} rtol {rtol:7.0e}: error {rows[-1]['error']:.2e} (of the motion), "
+                    f"{s['accepted']} steps, {s['rejected']} rejected, dt {s['dt_min']:.3g}-{s['dt_max']:.3g}, "
+                    f"{sim.wall:.2f} s ({euler.wall / max(sim.wall, 1e-9):.1f}x forward Euler's speed)")
+    return rows
+
+
 def main(argv=None):
     quiet_logging()
     parser = ArgumentParser(prog="tolerance.py", description=__doc__.splitlines()[0])
@@ -67,6 +127,8 @@ def main(argv=None):
     parser.add_argument("--tolerances", type=float, nargs="+", default=list(TOLERANCES),
                         help="the rtol values (default 1e-3 ... 1e-6)")
     parser.add_argument("--quick", action="store_true", help="N = 32, rtol 1e-3 and 1e-4 (what tests run)")
+    parser.add_argument("--hard", action="store_true",
+                        help="the stiffest cases of benchmarks/stability.py at rtol 1e-3 and 1e-4 (docstring)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     grids, tolerances = ([32], TOLERANCES[:2]) if args.quick else (args.grids, tuple(args.tolerances))
@@ -78,6 +140,12 @@ def main(argv=None):
             parser.error(f"argument --grids: grid sizes must be even and in [16, 512], got {N}")
     say = printer(MPI.COMM_WORLD)
     t0 = time.perf_counter()
+    if args.hard:
+        rows = hard_cases(args.only, tuple(args.tolerances) if args.tolerances != list(TOLERANCES) else (1e-3, 1e-4),
+                          say)
+        if args.json and MPI.COMM_WORLD.rank == 0:
+            save_json_atomic(args.json, {"rows": rows, "total_s": time.perf_counter() - t0})
+        return 0
     report = {"t_end": T_END, "rows": [], "references": {}}
     for N in grids:
         q_ref, spatial, wall, dt = reference_run(N)

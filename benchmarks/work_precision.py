@@ -54,6 +54,7 @@ FULL = {  # integrator: (grids, steps); "auto/k" is the default explicit step di
     "explicit-euler (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4")),
     "heun (rtol)": ((32, 64, 128, 256), ("rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
     "rkc2 (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
+    "sdirk2 (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5")),
 }
 QUICK = {name: ((32,), steps[:2]) for name, (_, steps) in FULL.items()}
 BIG = 256  # one run per point here (a run takes up to a minute)
