@@ -198,3 +198,25 @@ def test_closed_stdout_ends_quietly(tmp_path):
                        env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert r.stdout == "crawling c"
     assert "PETSC ERROR" not in r.stderr and "MPI_ABORT" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_controller_resolves_the_crawls_initial_layer(tmp_path):
+    """The poroelastic crawl's first half second: rkc2 with a tolerance and no initial layer agrees
+    with the hand-set layer (rkc2 at 2e-3 after 0.05 s of Euler substeps) within 3 rtol of the
+    distance travelled, the bound the tolerance's error keeps on the linear test problem."""
+    runs = {"layered": ["--dt", "2e-3", "--set", "time.initial_layer=0.05", "--set", "time.adapt_every=10.0"],
+            "adaptive": ["--rtol", "1e-3"]}
+    centres = {}
+    for name, extra in runs.items():
+        path = tmp_path / f"{name}.json"
+        r = launch([ROOT / "demos" / "crawl.py", "--model", "poroelastic", "--integrator", "rkc2", "--periods", "0.005",
+                    "--sample", "0.05", "--progress", "0", "--snapshots", "1", "--out", tmp_path / name, "--json", path,
+                    *extra], timeout=300)
+        assert r.returncode == 0, r.stderr
+        summary = json.loads(path.read_text())
+        centres[name] = np.array(summary["centroid"])[:, 1:]
+        if name == "adaptive":
+            assert summary["adaptive"]["accepted"] == summary["steps"] and summary["adaptive"]["rtol"] == 1e-3
+    travelled = np.abs(centres["layered"] - centres["layered"][0]).max()
+    assert travelled > 0.02  # µm: it moved
+    assert np.linalg.norm(centres["adaptive"] - centres["layered"], axis=1).max() < 3e-3 * travelled
