@@ -67,14 +67,6 @@ def active_strain(t):
     return 1.0 - (1.0 - G_END) * min(max(t / T_CONTRACT, 0.0), 1.0)
 
 
-def shear_force(fluid, U0, mu):
-    """f = 4π²μU₀ sin(2πy) x̂ on this rank's part of the grid: the steady Stokes flow U₀ sin(2πy) x̂."""
-    x, y, z = fluid.local_coordinates()
-    f = np.zeros((3,) + np.broadcast_shapes(x.shape, y.shape, z.shape))
-    f[0] = 4 * math.pi**2 * mu * U0 * np.sin(2 * math.pi * y)
-    return f
-
-
 def network_mesh(shape, N, comm):
     if shape == "ellipsoid":
         return meshes.ellipsoid(comm, SEMI_AXES, center=tuple(CENTER), h=1.0 / N)
@@ -93,7 +85,7 @@ def setup(model="poroelastic", shape="ball", N=32, U0=0.5, dt=None, sample=0.02,
     net = Network(network_mesh(shape, N, comm))
     force = HyperelasticForce(net, contracting_neo_hookean(MU_E, LAMBDA_E, g=1.0))
     fluid = FluidCoupling.build(N, mu=MU, dim=3, comm=comm, layout=grid)
-    fluid.body_force = shear_force(fluid, U0, MU)
+    fluid.body_force = fluid.shear_force(U0)  # f = 4π²μU₀ sin(2πy) x̂: the Stokes flow U₀ sin(2πy) x̂
     body = Body(net, XI if model == "poroelastic" else None, "network")
     system = ImmersedSystem([body], [force], fluid=fluid, comm=comm)
     options = dict(integrator=integrator, check_every=10, **run)

@@ -17,7 +17,13 @@ The package is laid out along what changes for different reasons, lowest layer f
 * ``reference``  -- the radial reference solutions used for validation
 """
 
-from .io.files import set_up_caches
+import os
+
+# numba colours its error messages with colorama, whose exit handler then writes a colour reset (ESC[0m)
+# to any standard output that is a terminal (under mpirun, a pseudo-terminal): off, before numba loads.
+os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+
+from .io.files import set_up_caches  # noqa: E402
 
 set_up_caches()  # numba's cache follows FEM_POROIB_CACHE: before any module compiles or loads a cached function
 

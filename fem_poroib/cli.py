@@ -32,7 +32,7 @@ __all__ = ["ArgumentParser", "run_main", "main", "quiet_logging", "check_writabl
            "final_time", "within", "parse_dt", "time_step", "add_output_arguments", "check_outputs", "save_summary",
            "add_scene_arguments", "add_integrator_argument", "add_tolerance_arguments", "add_set_argument",
            "add_grid_argument", "step_summary",
-           "scene_changes", "scene_simulation", "run_record", "phases", "check_checkpoint"]
+           "scene_changes", "scene_simulation", "run_record", "phases", "check_checkpoint", "run_folder"]
 
 
 def _say(message):
@@ -49,7 +49,19 @@ def printer(comm=None):
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with a one-line error (``prog: error: ...``) and exit status 2."""
+    """argparse with a one-line error (``prog: error: ...``) and exit status 2, and a ``--verbose``
+    option (unless ``verbose=False``): without it, :meth:`parse_args` keeps the compilers' log quiet."""
+
+    def __init__(self, *args, verbose=True, **kwargs):
+        super().__init__(*args, **kwargs)
+        if verbose:
+            self.add_argument("--verbose", action="store_true",
+                              help="show the form compiler's log (its INFO lines: the C compiler's commands)")
+
+    def parse_args(self, args=None, namespace=None):
+        parsed = super().parse_args(args, namespace)
+        quiet_logging(not getattr(parsed, "verbose", False))
+        return parsed
 
     def error(self, message):
         _say(f"{self.prog}: error: {message}")
@@ -60,15 +72,25 @@ def _warnings_and_above(record):
     return record.levelno >= logging.WARNING
 
 
-def quiet_logging():
-    """Keep the JIT compilers' INFO lines out of the demos' output.
+_COMPILER_LOGGERS = ("", "ffcx", "UFL", "dolfinx")
+
+
+def quiet_logging(quiet=True):
+    """Keep the JIT compilers' INFO lines out of the output (``quiet=False``: let them through).
 
     The form compiler's C build (cffi → setuptools) resets the root logger's level to INFO while
     it runs, so a level is not enough: a filter on the root logger drops its INFO records.
     """
-    for name in ("", "ffcx", "UFL", "dolfinx"):
-        logging.getLogger(name).setLevel(logging.WARNING)
     root = logging.getLogger()
+    if not quiet:
+        root.removeFilter(_warnings_and_above)
+        for name in _COMPILER_LOGGERS:
+            logging.getLogger(name).setLevel(logging.INFO)
+        if not root.handlers:
+            logging.basicConfig(level=logging.INFO)
+        return
+    for name in _COMPILER_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
     if _warnings_and_above not in root.filters:
         root.addFilter(_warnings_and_above)
 
@@ -405,6 +427,16 @@ def _check(args):
     return 0
 
 
+RUN_FOLDER = "out"  # `fem-poroib run SCENE` writes into RUN_FOLDER/<the scene file's stem>/ by default
+SNAPSHOTS = 100  # --sample's default: t_end / SNAPSHOTS
+
+
+def run_folder(scene_path):
+    """The folder a run of ``scene_path`` writes to by default: ``out/<scene file's stem>/``, under the
+    current folder (``out/bleb_viscous_per_point/`` for ``demos/bleb_viscous_per_point.toml``)."""
+    return Path(RUN_FOLDER) / Path(scene_path).stem
+
+
 def _run(args):
     from .scene import build, describe, load_scene
 
@@ -413,8 +445,11 @@ def _run(args):
     t_end = final_time(scene.time.t_end if args.t_end is None else args.t_end)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
-    checkpoint = args.checkpoint or str(Path(args.scene).with_suffix(".checkpoint.npz"))
+    sample = t_end / SNAPSHOTS if args.sample is None else within(args.sample, "sample", t_end, "t-end")
+    checkpoint = args.checkpoint or str(run_folder(args.scene) / "checkpoint.npz")
     check_checkpoint(checkpoint, comm)
+    if args.output:
+        check_writable(args.output, "output", comm, folder=True)
     built = build(scene, comm)
     say = printer(comm)
     for line in describe(built):
@@ -429,18 +464,127 @@ def _run(args):
     else:
         tol = sim.control.adaptive.norm
         say(f"error-controlled steps to t = {t_end:g}: rtol {tol.rtol:.3g}, atol {tol.atol:.3g}, first dt {sim.dt:.3g}")
-    with sim.interruptible():
-        sim.advance_to(t_end)
+    output = None
+    if args.output:
+        from .io.paraview import ParaViewOutput
+
+        if sim.control.adaptive is None:  # a whole number of steps: snapshots change no step
+            sample = max(1, round(sample / sim.dt)) * sim.dt
+
+        output = ParaViewOutput(built.system, built.structures, args.output, force_density=True,
+                                t_start=sim.t if args.restart else None)
+    try:
+        with sim.interruptible():
+            if output is None:
+                sim.advance_to(t_end)
+            else:
+                output.write(sim.t)
+                k = math.floor(sim.t / sample * (1 + 1e-12)) + 1  # the next snapshot after the start
+                while sim.t < t_end:
+                    sim.advance_to(min(k * sample, t_end))
+                    output.write(sim.t)
+                    k += 1
+    finally:
+        if output is not None:
+            output.close()  # what was written so far stays readable
     sim.checkpoint(checkpoint)
     say(f"done: t = {sim.t:.6g}, step {sim.step_count}; this run {sim.steps_run} steps, {sim.wall:.2f} s in the "
         f"stepping loop ({sim.steps_run / max(sim.wall, 1e-9):.0f} steps/s); {step_summary(sim)}; ms per step: "
         f"{phases(sim)}; final state in {checkpoint}")
+    if output is not None:
+        say(f"ParaView files in {args.output}: {_paraview_listing(built)}")
+    return 0
+
+
+def _paraview_listing(built):
+    from .structures import Curve, Network
+
+    names = [f"{n}.pvd" for n, s in built.structures.items() if isinstance(s, (Network, Curve))]
+    names += [f"{n}.xdmf" for n, s in built.structures.items() if isinstance(s, Network)]
+    if built.system.fluid is not None:
+        names.append("fluid.pvd")
+    return ", ".join(names)
+
+
+RUN_EPILOG = """files: the final state goes to --checkpoint (default out/SCENE/checkpoint.npz, SCENE the scene file's name
+without .toml, under the current folder); a failed run leaves its last good state beside it
+(checkpoint.last_good.npz).  --output DIR writes ParaView files every --sample of simulated time: each
+network as NAME.pvd (one .vtu per snapshot: displacement and force_density; meshio.read opens each .vtu)
+and NAME.xdmf (+ .h5, the same fields as one XDMF time series, which meshio.xdmf.TimeSeriesReader
+reads), each curve as NAME.pvd (.vtp polylines, coloured by stretch), and the fluid's velocity and
+pressure as fluid.pvd (.vti images).  A --restart with the same --output continues the series."""
+
+
+SCENE_REFERENCE = "docs/scenes.md"  # what `fem-poroib scene-reference --output` writes, and tests/test_docs.py checks
+
+
+def scene_reference():
+    """The scene-file reference (Markdown): every key of every table, its meaning, unit, allowed values and
+    default, from the scene dataclasses' fields (:func:`fem_poroib.scene.key`), so that it cannot drift."""
+    from dataclasses import MISSING, fields
+
+    from . import scene as sc
+
+    def default(cls, f):
+        if cls is sc.Scene and f.name == "name":
+            return "the file's name"
+        if f.default is MISSING:
+            return "required"
+        if f.default is None or f.default == ():
+            return "none"
+        return f"`{sc._toml_value(f.default)}`"
+
+    def cell(text):
+        return str(text).replace("|", "\\|") or "–"
+
+    tables = [("top level", sc.Scene, None),
+              ("[fluid]", sc.FluidSpec, None), ("[curves.NAME]", sc.CurveSpec, "one table per curve"),
+              ("[networks.NAME]", sc.NetworkSpec, "one table per network"),
+              ("[[links]]", sc.LinkSpec, "one table per set of links, repeated"),
+              ("[adhesions.NAME]", sc.AdhesionSpec, "one table per adhesion layer"), ("[time]", sc.TimeSpec, None)]
+    out = ["# Scene files: every key", "",
+           "<!-- Generated from fem_poroib/scene.py by `.venv/bin/fem-poroib scene-reference --output "
+           "docs/scenes.md`; tests/test_docs.py checks that it is current. Edit the keys' declarations, not "
+           "this file. -->", "",
+           "A scene is a TOML file (UTF-8) that lists what a run contains; `.venv/bin/fem-poroib check "
+           "SCENE.toml` validates it and `.venv/bin/fem-poroib run SCENE.toml` runs it. Every key, its unit, the "
+           "values allowed and its default are below, generated from the scene's dataclasses "
+           "(`fem_poroib/scene.py`). An unknown key, a missing required key or a value outside its range is "
+           "refused with a one-line error naming the key and its line in the file. Units: any consistent set; "
+           "those given are the ones of the shipped cell scenes (µm, s, pN; the radial problem is "
+           "dimensionless).", ""]
+    for title, cls, note in tables:
+        doc = " ".join((cls.__doc__ or "").split()).replace("``", "`")
+        out += [f"## `{title}`" if title.startswith("[") else f"## The {title}", ""]
+        out += [" ".join(([doc] if doc else []) + ([note[0].upper() + note[1:] + "."] if note else [])), ""]
+        out += ["| key | meaning | unit | allowed | default |", "| --- | --- | --- | --- | --- |"]
+        for f in fields(cls):
+            if f.name == "name" and cls is not sc.Scene:
+                continue  # the NAME of [curves.NAME] etc.
+            m = f.metadata
+            out.append(f"| `{f.name}` | {cell(m.get('doc', ''))} | {cell(m.get('unit', ''))} | "
+                       f"{cell(m.get('allowed', ''))} | {default(cls, f)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _scene_reference(args):
+    text = scene_reference()
+    if MPI.COMM_WORLD.rank != 0:
+        return 0
+    if args.output:
+        from .io.files import save_bytes_atomic
+
+        save_bytes_atomic(args.output, text.encode(), "output")
+        print(f"wrote {args.output}")
+    else:
+        print(text, end="")
     return 0
 
 
 def main(argv=None):
-    quiet_logging()
-    parser = ArgumentParser(prog="fem-poroib", description="poroelastic immersed boundary method")
+    quiet_logging()  # until the command line says otherwise (--verbose)
+    parser = ArgumentParser(prog="fem-poroib", description="poroelastic immersed boundary method", verbose=False)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("info", help="versions and caches")
     ref = sub.add_parser("reference", help="the 1-D radial relaxation reference (paper Sec. 3)")
@@ -460,18 +604,29 @@ def main(argv=None):
     chk.add_argument("scene")
     chk.add_argument("--build", action="store_true", help="also build it and list what it contains")
     add_set_argument(chk)
-    run = sub.add_parser("run", help="run a scene file")
+    run = sub.add_parser("run", help="run a scene file", description="run a scene file", epilog=RUN_EPILOG,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scene")
     run.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (default: the scene's)")
-    run.add_argument("--checkpoint", default=None, help="checkpoint file (default: SCENE.checkpoint.npz)")
+    run.add_argument("--output", default=None, metavar="DIR",
+                     help="write ParaView files of every network, curve and the fluid to this folder (see below)")
+    run.add_argument("--sample", type=float, default=None, metavar="SECONDS",
+                     help=f"simulated time between ParaView snapshots (default: t_end/{SNAPSHOTS}; with a fixed dt, "
+                          "rounded to a whole number of steps)")
+    run.add_argument("--checkpoint", default=None,
+                     help="checkpoint file, .npz or a .ckpt folder (default: out/SCENE/checkpoint.npz)")
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,
                      help="simulated time between checkpoints (0: only at the end and on Ctrl-C)")
     add_restart_arguments(run)
     run.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_tolerance_arguments(run)
     add_set_argument(run)
+    ref = sub.add_parser("scene-reference", help="the scene-file reference: every key, its unit, range and default "
+                         f"(Markdown; the text of {SCENE_REFERENCE})")
+    ref.add_argument("--output", default=None, help=f"write it to this file (e.g. {SCENE_REFERENCE}) instead of printing it")
     args = parser.parse_args(argv)
-    commands = {"info": _info, "reference": _reference, "mesh": _mesh, "check": _check, "run": _run}
+    commands = {"info": _info, "reference": _reference, "mesh": _mesh, "check": _check, "run": _run,
+                "scene-reference": _scene_reference}
     return commands[args.command](args)
 
 

@@ -19,6 +19,7 @@ outside the periodic box [0, L]², and (when built) links whose ends start more 
     N = 64
     L = 30.0          # box side (µm)
     mu = 1.0          # viscosity (pN s / µm²)
+    # shear_speed = 0.5  # a background shear flow U₀ sin(2πy/L) x̂ (µm/s; default 0, fluid at rest)
     [curves.membrane]
     center = [15.0, 15.0]
     radius = 10.0
@@ -37,13 +38,18 @@ outside the periodic box [0, L]², and (when built) links whose ends start more 
     dt = 5e-5
     integrator = "explicit-euler"  # or heun, rkc2, backward-euler, sdirk2 (fem_poroib.stepping)
     initial_layer = 0.0            # the first seconds in explicit Euler substeps (forces switched on at t = 0)
+
+Every key's meaning, unit, allowed range and default is declared with the key below (:func:`key`:
+the field's metadata; the ranges are those ``__post_init__`` checks), and ``docs/scenes.md`` is
+generated from them (``.venv/bin/fem-poroib scene-reference``).  Units: any consistent set; the
+ones given are those of the shipped cell scenes (µm, s, pN).
 """
 
 import math
 import os
 import re
 import tomllib
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +81,15 @@ _NETWORK_NODE_BYTES = 4096      # per network node, all ranks together (~2.2 kB 
 _NEAREST_PAIR_BYTES = 6 * 8     # per (a point, b point) pair while a "nearest" link pairing is searched
 
 
+def key(doc, unit="", allowed="", default=MISSING):
+    """A scene key (a dataclass field): what it means, its unit and the values allowed (as ``__post_init__``
+    checks them), for the scene reference ``docs/scenes.md``; without ``default`` the key is required."""
+    return field(default=default, metadata={"doc": doc, "unit": unit, "allowed": allowed})
+
+
+POSITIVE, NON_NEGATIVE = "> 0", ">= 0"
+
+
 def _positive(name, value, allow_zero=False):
     ok = is_real(value) and (value >= 0 if allow_zero else value > 0)
     check(ok, name, "must be a finite number " + (">= 0" if allow_zero else "> 0"), value)
@@ -94,13 +109,18 @@ def _motion(name, value):
 
 @dataclass(frozen=True)
 class FluidSpec:
-    """Stokes flow on the periodic box [0, L]² with N² grid points."""
+    """Stokes flow on the periodic box [0, L]² with N² grid points, at rest or in a background shear flow."""
 
-    N: int
-    L: float
-    mu: float
-    kernel: str = "peskin4"
-    layout: str = "auto"  # "replicated", "distributed" (each rank holds one x-slab), or auto (FluidCoupling.build)
+    N: int = key("grid points along each side", "", "an even integer in [8, 4096]")
+    L: float = key("side of the periodic box [0, L]²", "µm", POSITIVE)
+    mu: float = key("viscosity μ", "pN s/µm²", POSITIVE)
+    kernel: str = key("regularized delta function of spreading and interpolation", "",
+                      "one of " + ", ".join(KERNELS), "peskin4")
+    layout: str = key("where the grid lives under MPI: on every rank (replicated), one x-slab per rank "
+                      "(distributed), or chosen by size (auto)", "", "one of auto, " + ", ".join(GRID_LAYOUTS), "auto")
+    shear_speed: float = key("peak speed U₀ of a background shear flow u = U₀ sin(2πy/L) x̂, driven by the "
+                             "steady body force f = μU₀(2π/L)² sin(2πy/L) x̂ (0: the fluid is at rest; a "
+                             "negative speed reverses the flow)", "µm/s", "a finite number", 0.0)
 
     def __post_init__(self):
         check(is_integer(self.N) and 8 <= self.N <= 4096 and self.N % 2 == 0, "fluid.N",
@@ -110,6 +130,8 @@ class FluidSpec:
         check(self.kernel in KERNELS, "fluid.kernel", f"must be one of {', '.join(KERNELS)}", self.kernel)
         check(self.layout in ("auto",) + GRID_LAYOUTS, "fluid.layout", f"must be one of auto, {', '.join(GRID_LAYOUTS)}",
               self.layout)
+        check(is_real(self.shear_speed), "fluid.shear_speed", "must be a finite number (0: no background flow)",
+              self.shear_speed)
 
 
 @dataclass(frozen=True)
@@ -117,13 +139,16 @@ class CurveSpec:
     """A closed curve: a circle (``center``, ``radius``, ``points``) or the boundary of a network
     (``boundary_of``: its boundary nodes in order); ``motion`` "fluid" or a drag ζ; tension (γ, k) or none."""
 
-    name: str
-    motion: object = "fluid"
-    tension: dict = None
-    center: tuple = None
-    radius: float = None
-    points: int = None
-    boundary_of: str = None
+    name: str = key("the table's name: [curves.NAME]")
+    motion: object = key('"fluid" (moves with the fluid, eq. 54) or a drag coefficient ζ: moves through it '
+                         "(eq. 55)", "ζ: pN s/µm³", '"fluid" or a number > 0', "fluid")
+    tension: dict = key("{ gamma = γ, k = k }: tension γ and stiffness k (eqs. 51–52); none: no elastic force",
+                        "pN/µm", "gamma >= 0, k >= 0", None)
+    center: tuple = key("centre [x, y] of a circle", "µm", "two finite numbers, inside the box", None)
+    radius: float = key("radius of a circle", "µm", POSITIVE, None)
+    points: int = key("points on a circle", "", f"an integer in [3, {MAX_POINTS}]", None)
+    boundary_of: str = key("a network's name: the curve is its boundary nodes, in order (in place of "
+                           "center, radius, points)", "", "a network of the scene", None)
 
     def __post_init__(self):
         key = f"curves.{self.name}"
@@ -168,19 +193,23 @@ class NetworkSpec:
     or a capsule (``length`` × ``width``, edge ``h``); its elasticity, its drag ξ and optionally an
     active contraction wave (eq. 68)."""
 
-    name: str
-    center: tuple
-    model: str
-    mu_E: float
-    lambda_E: float
-    drag: float
-    shape: str = "disk"
-    radius: float = None
-    boundary_points: int = None
-    length: float = None
-    width: float = None
-    h: float = None
-    active: dict = None
+    name: str = key("the table's name: [networks.NAME]")
+    center: tuple = key("centre [x, y]", "µm", "two finite numbers, inside the box")
+    model: str = key("elasticity: strain energy (neo-hookean, linear) or springs along the edges (spring)", "",
+                     "one of " + ", ".join(ELASTICITY_MODELS))
+    mu_E: float = key("shear modulus μ_E", "pN/µm", POSITIVE)
+    lambda_E: float = key("Lamé constant λ_E", "pN/µm", NON_NEGATIVE)
+    drag: float = key("drag ξ of the network through the fluid (eq. 17)", "pN s/µm³", POSITIVE)
+    shape: str = key("the meshed region", "", "one of " + ", ".join(SHAPES), "disk")
+    radius: float = key("a disk's radius", "µm", POSITIVE, None)
+    boundary_points: int = key("a disk's boundary nodes (its edge: 2π radius / boundary_points)", "",
+                               f"an integer in [8, {MAX_POINTS}]", None)
+    length: float = key("a capsule's length along x", "µm", "> 0, >= width", None)
+    width: float = key("a capsule's width along y", "µm", POSITIVE, None)
+    h: float = key("mesh edge length (a capsule needs it; a disk's default: its boundary spacing)", "µm",
+                   "> 0; < width/2 (capsule), < radius (disk)", None)
+    active: dict = key("{ A = ..., wavelength = ..., period = ... }: an active contraction wave (eq. 68) of "
+                       "amplitude A", "A: pN, wavelength: µm, period: s", "each > 0", None)
 
     def __post_init__(self):
         key = f"networks.{self.name}"
@@ -243,15 +272,17 @@ class NetworkSpec:
 class AdhesionSpec:
     """Adhesion points under every node of a network (eqs. 64–67) and their substrate drag wave (eq. 69)."""
 
-    name: str
-    network: str
-    k: float
-    A: float
-    epsilon: float
-    wavelength: float
-    period: float
-    frame: str = "body"
-    update: str = "exact"
+    name: str = key("the table's name: [adhesions.NAME]")
+    network: str = key("the network whose nodes the adhesion points lie under", "", "a network of the scene")
+    k: float = key("stiffness k_adh of the tie between a node and its adhesion point (eq. 64)", "pN/µm³", POSITIVE)
+    A: float = key("amplitude A_adh of the substrate drag wave (eq. 69)", "pN s/µm³", NON_NEGATIVE)
+    epsilon: float = key("the smallest substrate drag ε (eq. 69)", "pN s/µm³", POSITIVE)
+    wavelength: float = key("wavelength of the drag wave", "µm", POSITIVE)
+    period: float = key("period of the drag wave", "s", POSITIVE)
+    frame: str = key("the frame the wave travels in: the cell's body or the lab", "", "one of " + ", ".join(FRAMES),
+                     "body")
+    update: str = key("how the adhesion points move over a step: integrated exactly or by explicit Euler", "",
+                      "one of " + ", ".join(UPDATES), "exact")
 
     def __post_init__(self):
         key = f"adhesions.{self.name}"
@@ -268,12 +299,17 @@ class AdhesionSpec:
 class LinkSpec:
     """Hookean links (eq. 53) from structure ``a`` to ``b``, stiffness ``k`` of the force density on a."""
 
-    a: str
-    b: str
-    k: float
-    pairing: str = "index"
-    remove_sector: float = 0.0
-    max_initial_length: float = None  # allow links to start this long (default: LINK_SPACINGS spacings)
+    a: str = key("the structure the links pull on with stiffness k (a curve or a network)", "",
+                 "a structure of the scene")
+    b: str = key("the other structure", "", "a structure of the scene, not a")
+    k: float = key("stiffness: force density on a per µm of separation (eq. 53; the network side of a link "
+                   "gets k ds/dA, eq. 60)", "pN/µm³", NON_NEGATIVE)
+    pairing: str = key("which points are joined: point i to point i (index, same-size structures) or each "
+                       "point of a to the nearest point of b (nearest)", "", "index or nearest", "index")
+    remove_sector: float = key("half-angle around θ = 0 (about a's centre) whose links are cut at t = 0", "rad",
+                               "in [0, π]", 0.0)
+    max_initial_length: float = key(f"allow links that start this long (default: {LINK_SPACINGS} grid or point "
+                                    "spacings)", "µm", POSITIVE, None)
 
     def __post_init__(self):
         _positive("links.k", self.k, allow_zero=True)
@@ -286,13 +322,21 @@ class LinkSpec:
 
 @dataclass(frozen=True)
 class TimeSpec:
-    t_end: float
-    dt: float = None
-    integrator: str = "explicit-euler"  # a name in fem_poroib.stepping.INTEGRATORS
-    initial_layer: float = 0.0  # simulated time resolved by explicit Euler substeps first (0: none)
-    adapt_every: float = 0.0  # simulated time between re-estimates of ρ: rkc2's stages, an auto dt (0: once)
-    rtol: float = None  # a tolerance: Δt chosen by the error controller (dt, if given, is the first step)
-    atol: float = None  # its absolute part, a length (default: rtol times a length of the scene)
+    """The run: its final time, its time step or tolerance, and its integrator."""
+
+    t_end: float = key("final time", "s", POSITIVE)
+    dt: float = key("time step (none: a safety factor of the estimated explicit limit; with rtol: the first "
+                    "step tried)", "s", "> 0, <= t_end", None)
+    integrator: str = key("time integrator (fem_poroib.stepping)", "", "one of " + ", ".join(INTEGRATORS),
+                          "explicit-euler")
+    initial_layer: float = key("simulated time resolved first by explicit Euler substeps (0: none)", "s",
+                               NON_NEGATIVE, 0.0)
+    adapt_every: float = key("simulated time between re-estimates of the spectral radius: rkc2's stages, an "
+                             "automatic dt (0: once)", "s", NON_NEGATIVE, 0.0)
+    rtol: float = key("relative tolerance: Δt chosen step by step by the error controller", "",
+                      "in (0, 1); not with initial_layer", None)
+    atol: float = key("its absolute part (default: rtol times a length of the scene)", "µm",
+                      "> 0; needs rtol", None)
 
     def __post_init__(self):
         _positive("time.t_end", self.t_end)
@@ -319,13 +363,16 @@ class TimeSpec:
 
 @dataclass(frozen=True)
 class Scene:
-    name: str
-    time: TimeSpec
-    fluid: FluidSpec = None
-    curves: tuple = ()
-    networks: tuple = ()
-    links: tuple = ()
-    adhesions: tuple = ()
+    """A whole scene: its name and tables ([time] required; at least one curve or network)."""
+
+    name: str = key("the scene's name", "", "any text")
+    time: TimeSpec = key("[time]: the run's final time, step and integrator", "", "a table")
+    fluid: FluidSpec = key("[fluid]: the Stokes fluid (none: structures move by their drags alone)", "",
+                           "a table", None)
+    curves: tuple = key("[curves.NAME]: closed curves", "", "tables", ())
+    networks: tuple = key("[networks.NAME]: meshed networks", "", "tables", ())
+    links: tuple = key("[[links]]: Hookean links between two structures", "", "an array of tables", ())
+    adhesions: tuple = key("[adhesions.NAME]: adhesion points under a network's nodes", "", "tables", ())
 
     def __post_init__(self):
         names = self.structure_names()
@@ -675,6 +722,8 @@ def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     if scene.fluid is not None:
         f = scene.fluid
         fluid = FluidCoupling.build(f.N, mu=f.mu, L=f.L, kernel=f.kernel, comm=comm, fft=fft, layout=f.layout)
+        if f.shear_speed:
+            fluid.body_force = fluid.shear_force(f.shear_speed)
     system = ImmersedSystem(bodies, forces, fluid, comm=comm, exact=exact, clock=clock)
     return Built(scene, system, structures, links)
 
@@ -737,4 +786,6 @@ def describe(built):
         g = system.fluid.grid
         lines.append(f"fluid: {g.N}^{g.dim} periodic grid, L = {g.L:g}, mu = {system.fluid.stokes.mu:g}, "
                      f"kernel {system.fluid.transfer.kernel.name}, FFT {system.fluid.stokes.backend}, {system.fluid.layout} grid")
+        if built.scene.fluid.shear_speed:
+            lines.append(f"background shear flow u = {built.scene.fluid.shear_speed:g} sin(2 pi y/L) x")
     return lines

@@ -274,8 +274,9 @@ def _times(pvd):
 def _xdmf_snapshots(out):
     """(time, displacement at the nodes sorted by position) of every snapshot, each data reference resolved."""
     root = ET.parse(out / "network.xdmf").getroot()
-    collection = next(g for g in root.iter("Grid") if g.get("Name") == "displacement"
-                      and g.get("CollectionType") == "Temporal")
+    collections = [g for g in root.iter("Grid") if g.get("CollectionType") == "Temporal"]
+    assert len(collections) == 1  # every field in one series (what meshio's TimeSeriesReader reads)
+    collection = collections[0]
     mesh = next(g for g in root.find("Domain").findall("Grid") if g.get("GridType") == "Uniform")
     found = []
     with h5py.File(out / "network.h5") as h5:
@@ -284,7 +285,8 @@ def _xdmf_snapshots(out):
         for grid in collection.findall("Grid"):
             own = grid.find("Geometry")
             geometry = (mesh.find("Geometry") if own is None else own).find("DataItem").text.split(":", 1)[1]
-            values = grid.find("Attribute").find("DataItem").text.split(":", 1)[1]
+            values = next(a for a in grid.findall("Attribute") if a.get("Name") == "displacement")
+            values = values.find("DataItem").text.split(":", 1)[1]
             x, q = h5[geometry][:, :2], h5[values][:, :2]
             found.append((float(grid.find("Time").get("Value")), q[np.lexsort(x.T)]))
     return found
@@ -300,7 +302,10 @@ def test_restart_into_the_output_folder_continues_the_series(earlier, tmp_path, 
     assert r.returncode == 0, r.stderr
     assert _times(out / "fluid.pvd") == [0.0, 0.01, 0.02]  # t <= 0.01 kept, 0.02 rewritten, 0.03 dropped
     assert sorted(p.name for p in out.iterdir()) == ["fluid.pvd", "fluid_0000.vti", "fluid_0001.vti",
-                                                      "fluid_0002.vti", "network.h5", "network.xdmf"]
+                                                      "fluid_0002.vti", "network.h5", "network.pvd",
+                                                      "network.xdmf", "network_0000.vtu", "network_0001.vtu",
+                                                      "network_0002.vtu"]
+    assert _times(out / "network.pvd") == [0.0, 0.01, 0.02]
     assert (out / "fluid_0000.vti").read_bytes() == first
     after = _xdmf_snapshots(out)
     assert [t for t, _ in after] == [0.0, 0.01, 0.02]

@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import h5py
+import meshio
 import numpy as np
 import pytest
 from helpers import launch
@@ -60,7 +61,8 @@ def test_demo_output_reads_back(tmp_path, nproc):
                 "--save", save], nproc, timeout=300)
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == [
-        "fluid.pvd", "fluid_0000.vti", "fluid_0001.vti", "fluid_0002.vti", "network.h5", "network.xdmf"]
+        "fluid.pvd", "fluid_0000.vti", "fluid_0001.vti", "fluid_0002.vti", "network.h5", "network.pvd",
+        "network.xdmf", "network_0000.vtu", "network_0001.vtu", "network_0002.vtu"]
     final = np.load(save)
     with h5py.File(out / "network.h5") as f:
         steps = sorted(f["Function/displacement"], key=lambda k: float(k.replace("_", ".")))
@@ -76,6 +78,24 @@ def test_demo_output_reads_back(tmp_path, nproc):
     fluid = read_vti(out / "fluid_0002.vti")
     assert fluid["velocity"].shape == (2, 32, 32) and fluid["pressure"].shape == (32, 32)
     assert np.all(np.isfinite(fluid["velocity"]))
+    # meshio reads the network both ways: the XDMF series with both fields, and each .vtu
+    with meshio.xdmf.TimeSeriesReader(out / "network.xdmf") as series:
+        points, cells = series.read_points_cells()
+        snapshots = [series.read_data(k) for k in range(series.num_steps)]
+    assert [t for t, _, _ in snapshots] == [0.0, 0.01, 0.02]
+    assert all(sorted(fields) == ["displacement", "force_density"] for _, fields, _ in snapshots)
+    assert np.array_equal(snapshots[-1][1]["displacement"][:, :2], q) and np.array_equal(points[:, :2], x)
+    assert cells[0].type == "triangle" and len(cells[0].data) > 0
+    last = meshio.read(out / "network_0002.vtu")  # every node once, in input order, as the .npz
+    assert np.array_equal(last.points[:, :2], final["s"]) and np.array_equal(last.point_data["displacement"][:, :2],
+                                                                             final["q"])
+    density = last.point_data["force_density"][:, :2][order_npz]  # evaluated again for the .vtu: to rounding
+    assert np.allclose(density, F[order_h5], rtol=0, atol=1e-12 * np.abs(F).max())
+    assert np.all(last.points[:, 2] == 0) and last.cells[0].type == "triangle"
+    to_npz = np.empty(len(x), dtype=np.int64)
+    to_npz[order_h5] = order_npz  # the XDMF's node i is the .npz's (and the .vtu's) node to_npz[i]
+    triangles = sorted(map(tuple, np.sort(last.cells[0].data, axis=1)))
+    assert triangles == sorted(map(tuple, np.sort(to_npz[cells[0].data], axis=1)))  # the same mesh
 
 
 def _series(folder, name):

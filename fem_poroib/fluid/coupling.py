@@ -74,6 +74,16 @@ class FluidCoupling:
             return tuple(self.stokes.local_slice)
         return tuple(slice(0, self.grid.N) for _ in range(self.grid.dim))
 
+    def shear_force(self, U0):
+        """The steady body force f = μU₀(2π/L)² sin(2πy/L) x̂ on this rank's part of the grid, whose Stokes
+        flow is the periodic shear flow u = U₀ sin(2πy/L) x̂ (peak speed U₀, shear rate 2πU₀/L at y = 0)."""
+        import numpy as np
+
+        coords, L = self.local_coordinates(), self.grid.L
+        f = np.zeros((self.grid.dim,) + np.broadcast_shapes(*(c.shape for c in coords)))
+        f[0] = 4 * np.pi**2 / L**2 * self.stokes.mu * U0 * np.sin(2 * np.pi * coords[1] / L)
+        return f
+
     def local_coordinates(self):
         """This rank's node coordinates along each axis (a list of 1-D arrays, broadcastable with ij indexing)."""
         axes = self.grid.coordinates()

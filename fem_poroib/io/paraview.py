@@ -3,13 +3,19 @@
 * :class:`NetworkXDMF` writes the network mesh once and, at each call, its displacement q
   and its elastic force density F = F̃/dA (eq. 33) with dolfinx's XDMF writer (XDMF + HDF5,
   collective).  Open ``<name>.xdmf`` in ParaView and "Warp By Vector" with ``displacement``.
+  dolfinx writes one time series per field; ``close()`` joins them into one, each snapshot
+  holding every field, which ParaView and ``meshio.xdmf.TimeSeriesReader`` both read.
+* :class:`NetworkVTU` writes the same fields as one VTK UnstructuredGrid ``.vtu`` per snapshot
+  and a ``.pvd`` collection (the network gathered on rank 0): the files ``meshio.read`` opens
+  (it reads no XDMF time series; ``meshio.read`` of an XDMF file takes a single mesh only).
 * :class:`GridVTK` writes the velocity (and the pressure, when given) on the periodic grid
   as one ``.vti`` file per snapshot and a ``.pvd`` collection that ParaView reads as a time
   series (rank 0 only: the grid is replicated).
 * :class:`CurveVTK` writes a closed curve (membrane, cortex) as a VTK PolyData polyline, one
   ``.vtp`` per snapshot and a ``.pvd`` collection (rank 0: curves are replicated).
 * :class:`ParaViewOutput` writes all of a system at once: the grid's velocity and pressure, each
-  curve and each network under its name (what the demos' ``--output DIR`` writes).
+  curve and each network under its name, the networks both ways (what the demos' and
+  ``fem-poroib run``'s ``--output DIR`` write).
 
 Nothing is left half-written under a final name: the XDMF pair is written in a hidden
 ``.<name>.partial`` folder beside its destination and moved into place by ``close()`` (a run
@@ -52,7 +58,7 @@ from ..errors import ParameterError, first_error, raise_together
 from ..structures import Curve, Network
 from .files import FileWriteError, room_for, save_bytes_atomic, write_error
 
-__all__ = ["NetworkXDMF", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
+__all__ = ["NetworkXDMF", "NetworkVTU", "GridVTK", "CurveVTK", "ParaViewOutput", "read_vti", "read_vtp"]
 
 _TIME_TOL = 1e-9        # relative: snapshots this close in time are the same snapshot
 _MARGIN = 1 << 16       # bytes a write needs beyond its data: HDF5's metadata, the .xdmf text
@@ -210,6 +216,40 @@ def _continue_series(old_xdmf, new_xdmf, t_start, t_first):
     _write_xml(tree.getroot(), new_xdmf)
 
 
+def _join_series(xdmf, name):
+    """Join the file's temporal collections (dolfinx writes one per field) into one named ``name``
+    whose snapshot at each time holds the mesh and every field written at that time (rank 0).
+
+    One collection is what ``meshio.xdmf.TimeSeriesReader`` reads (it sees only the last one of
+    several); ParaView reads either.  The mesh references and the data stay as written.
+    """
+    tree = ET.parse(xdmf)
+    ET.register_namespace("xi", compat.xinclude_namespace(tree.getroot()))
+    domain = tree.getroot().find("Domain")
+    collections = [g for g in domain.findall("Grid") if g.get("CollectionType") == "Temporal"]
+    if not collections:
+        return
+    steps = []  # (time, snapshot grid), in order of time
+    for collection in collections:
+        for grid in collection.findall("Grid"):
+            t = float(grid.find("Time").get("Value"))
+            step = next((g for tt, g in steps if _at_or_after(t, tt) and _at_or_before(t, tt)), None)
+            if step is None:
+                step = ET.Element("Grid", {"Name": name, "GridType": "Uniform"})
+                for child in grid:
+                    if child.tag != "Attribute":
+                        step.append(copy.deepcopy(child))
+                steps.append((t, step))
+            step.extend(copy.deepcopy(a) for a in grid.findall("Attribute"))
+    position = list(domain).index(collections[0])
+    for collection in collections:
+        domain.remove(collection)
+    joined = ET.Element("Grid", {"Name": name, "GridType": "Collection", "CollectionType": "Temporal"})
+    joined.extend(step for _, step in sorted(steps, key=lambda ts: ts[0]))
+    domain.insert(position, joined)
+    _write_xml(tree.getroot(), xdmf)
+
+
 _abandoned = []
 
 
@@ -346,6 +386,7 @@ class NetworkXDMF:
                 ET.parse(new)  # complete before it replaces anything
                 if self._continues and self.times:
                     _continue_series(self._final, new, self.t_start, self.times[0])
+                _join_series(new, self.name)
                 for suffix in (".h5", ".xdmf"):  # the data first, then the file that points at it
                     os.replace(new.with_suffix(suffix), self._final.with_suffix(suffix))
             except FileWriteError as exc:
@@ -376,7 +417,7 @@ class _Collection:
         self.ext = ext
         self.comm = comm
         self.rank = 0 if comm is None else comm.rank
-        self._pattern = re.compile(re.escape(name) + r"_(\d{4,})(?:_p\d{4,})?\.(?:vti|pvti|vtp)")
+        self._pattern = re.compile(re.escape(name) + r"_(\d{4,})(?:_p\d{4,})?\.(?:vti|pvti|vtp|vtu)")
         self._written = {}  # index -> the files this run wrote for it
         self._tidy = True  # the folder may hold an earlier run's snapshots: look at the first write
         entries, error = [], None
@@ -604,10 +645,66 @@ class CurveVTK(_Collection):
         return xml
 
 
+_VTK_CELL_TYPES = {3: 5, 4: 10}  # nodes per cell -> VTK_TRIANGLE, VTK_TETRA
+
+
+class NetworkVTU(_Collection):
+    """A network over time as VTK UnstructuredGrid files: ``<folder>/<name>_NNNN.vtu`` and ``<name>.pvd``.
+
+    Each snapshot holds the mesh at its reference positions (z = 0 in 2-D), the ``displacement`` q
+    and, with a ``system``, the ``force_density`` F = F̃/dA, the fields of :class:`NetworkXDMF`
+    (in ParaView: "Warp By Vector" with ``displacement``).  The network is gathered on rank 0, every
+    node once in input-mesh order, and rank 0 writes (``write`` is collective).  ``meshio.read``
+    opens each ``.vtu``.
+    """
+
+    def __init__(self, network, folder, name="network", system=None, t_start=None):
+        super().__init__(folder, name, "vtu", network.comm, t_start)
+        self.network = network
+        self.system = system
+        ids = network.gather(network.global_ids)  # sorted, on rank 0
+        cells = network.comm.gather(network.global_ids_local[network.cells], root=0)
+        self._points = network.gather(network.s)
+        if self.rank == 0:
+            cells = np.concatenate(cells)
+            self._cells = np.searchsorted(ids, cells).astype(np.int64)
+            self._cell_type = _VTK_CELL_TYPES[cells.shape[1]]
+
+    def write(self, t):
+        """One snapshot at time t (collective)."""
+        net = self.network
+        fields = {"displacement": net.gather(net.q_owned)}
+        if self.system is not None:
+            fields["force_density"] = net.gather(self.system.forces_on(net) / net.dA[:, None])
+        return self._write_root(t, lambda: self._grid(fields))
+
+    def _grid(self, fields):
+        def vectors(a):
+            a = np.asarray(a, dtype=np.float64)
+            return np.hstack([a, np.zeros((len(a), 3 - a.shape[1]))])
+
+        n, (nc, k) = len(self._points), self._cells.shape
+        data = "\n".join(f'<DataArray type="Float64" Name="{name}" NumberOfComponents="3" format="binary">'
+                         f"{_b64(vectors(a))}</DataArray>" for name, a in fields.items())
+        offsets = np.arange(k, k * nc + 1, k, dtype=np.int64)
+        types = np.full(nc, self._cell_type, dtype=np.uint8)
+        return ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian" '
+                'header_type="UInt32">\n<UnstructuredGrid>\n'
+                f'<Piece NumberOfPoints="{n}" NumberOfCells="{nc}">\n'
+                f'<PointData Vectors="displacement">\n{data}\n</PointData>\n'
+                f'<Points><DataArray type="Float64" NumberOfComponents="3" format="binary">{_b64(vectors(self._points))}'
+                "</DataArray></Points>\n"
+                f'<Cells><DataArray type="Int64" Name="connectivity" format="binary">{_b64(self._cells)}</DataArray>\n'
+                f'<DataArray type="Int64" Name="offsets" format="binary">{_b64(offsets)}</DataArray>\n'
+                f'<DataArray type="UInt8" Name="types" format="binary">{_b64(types)}</DataArray></Cells>\n'
+                "</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+
+
 class ParaViewOutput:
-    """A system's ParaView files in ``folder``: ``<name>.xdmf`` for each network of ``structures``
-    (name → structure), ``<name>.pvd`` for each curve, and ``fluid.pvd`` for the grid's velocity and
-    pressure if the system has a fluid.
+    """A system's ParaView files in ``folder``: ``<name>.xdmf`` (+ ``.h5``) and ``<name>.pvd`` (``.vtu``
+    files) for each network of ``structures`` (name → structure), ``<name>.pvd`` (``.vtp`` files) for
+    each curve, and ``fluid.pvd`` (``.vti`` files) for the grid's velocity and pressure if the system
+    has a fluid.
 
     With ``force_density`` the networks' files also hold their force density F = F̃/dA.  ``write``
     is collective; ``close`` moves the networks' files into place and returns their paths.
@@ -621,14 +718,16 @@ class ParaViewOutput:
         self.system = system
         self.networks = [NetworkXDMF(s, folder, name, system=system if force_density else None, t_start=t_start)
                          for name, s in structures.items() if isinstance(s, Network)]
-        self.curves = [CurveVTK(s, folder, name, comm, t_start) for name, s in structures.items()
-                       if isinstance(s, Curve)]
+        self.series = [CurveVTK(s, folder, name, comm, t_start) for name, s in structures.items()
+                       if isinstance(s, Curve)]  # the .pvd collections: the curves', then the networks' .vtu
+        self.series += [NetworkVTU(s, folder, name, system=system if force_density else None, t_start=t_start)
+                        for name, s in structures.items() if isinstance(s, Network)]
         self.fluid = None if fluid is None else GridVTK(fluid.grid, folder, "fluid", comm, fluid.local_slice, t_start)
 
     def write(self, t, fields=None):
         """One snapshot at time t; ``fields``: the grid's (u, p) if already computed, else they are solved for."""
         try:
-            for w in self.networks + self.curves:
+            for w in self.networks + self.series:
                 w.write(t)
             if self.fluid is not None:
                 u, p = self.system.pressure() if fields is None else fields
