@@ -10,7 +10,7 @@ from mpi4py import MPI
 
 from fem_poroib.errors import ParameterError
 from fem_poroib.stepping import Simulation
-from fem_poroib.scene import build, dump_scene, load_scene
+from fem_poroib.scene import build, describe, dump_scene, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMOS = ROOT / "demos"
@@ -279,3 +279,71 @@ def test_long_links_are_refused_unless_allowed(tmp_path):
     scene = load_scene(allowed)
     assert scene.links[0].max_initial_length == 6.0 and load_scene(allowed) == scene
     assert len(build(scene, MPI.COMM_WORLD).links[0].ia) == 249
+
+
+SHEARED = """name = "a ring in a shear flow"
+[fluid]
+N = 32
+L = 2.0
+mu = 0.5
+shear_speed = 0.3
+[curves.ring]
+center = [1.0, 1.0]
+radius = 0.25
+points = 64
+motion = "fluid"
+[time]
+t_end = 0.01
+"""
+
+
+@pytest.mark.parametrize("speed", [0.3, -0.7])
+def test_shear_speed_drives_the_periodic_shear_flow(tmp_path, speed):
+    """fluid.shear_speed = U₀: the body force μU₀(2π/L)² sin(2πy/L) x̂ and its steady Stokes flow U₀ sin(2πy/L) x̂
+    (one Fourier mode: exact to rounding), which the ring's points follow."""
+    path = tmp_path / "sheared.toml"
+    path.write_text(SHEARED.replace("shear_speed = 0.3", f"shear_speed = {speed}"))
+    built = build(load_scene(path), MPI.COMM_WORLD)
+    fluid = built.system.fluid
+    _, y = fluid.grid.coordinates(mesh=True)
+    k = 2 * np.pi / 2.0
+    assert np.allclose(fluid.body_force[0], 0.5 * speed * k**2 * np.sin(k * y), rtol=0, atol=1e-14)
+    assert np.all(fluid.body_force[1] == 0)
+    u, _ = built.system.pressure()  # the ring exerts no force: the flow is the background's alone
+    assert np.allclose(u[0], speed * np.sin(k * y), rtol=0, atol=1e-12 * abs(speed))
+    assert np.allclose(u[1], 0, rtol=0, atol=1e-12 * abs(speed))
+    ring = built.structures["ring"]
+    sim = Simulation(built.system, dt=1e-3)
+    sim.advance(1)
+    drift = (ring.X - ring.s)[:, 0] / 1e-3
+    assert np.allclose(drift, speed * np.sin(k * ring.s[:, 1]), rtol=0, atol=0.02 * abs(speed))  # S* smooths
+    assert any("background shear flow" in line for line in describe(built))
+
+
+def test_no_shear_speed_is_a_fluid_at_rest(tmp_path):
+    path = tmp_path / "still.toml"
+    path.write_text(SHEARED.replace("shear_speed = 0.3\n", ""))
+    built = build(load_scene(path), MPI.COMM_WORLD)
+    assert built.scene.fluid.shear_speed == 0.0 and built.system.fluid.body_force is None
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", '"fast"', "[1.0]"])
+def test_bad_shear_speed_names_key_and_line(tmp_path, value):
+    path = tmp_path / "bad.toml"
+    path.write_text(SHEARED.replace("shear_speed = 0.3", f"shear_speed = {value}"))
+    with pytest.raises(ParameterError, match=r"fluid\.shear_speed: must be a finite number .*\(line 6\)"):
+        load_scene(path)
+
+
+def test_shear_force_in_three_dimensions():
+    """The same background flow on a 3-D grid (the ball demo's): force and steady flow against the formula."""
+    from fem_poroib.fluid import FluidCoupling
+
+    fluid = FluidCoupling.build(16, mu=2.0, L=3.0, dim=3)
+    f = fluid.shear_force(0.4)
+    _, y, _ = fluid.grid.coordinates(mesh=True)
+    k = 2 * np.pi / 3.0
+    assert f.shape == fluid.grid.vector_shape
+    assert np.allclose(f[0], 2.0 * 0.4 * k**2 * np.sin(k * y), rtol=0, atol=1e-14) and not f[1:].any()
+    u = fluid.stokes.solve(f)
+    assert np.allclose(u[0], 0.4 * np.sin(k * y), rtol=0, atol=1e-12) and np.allclose(u[1:], 0, atol=1e-12)

@@ -1,0 +1,130 @@
+"""`fem-poroib run`: its run folder, its ParaView files (read back with meshio), a restart that continues
+them, its help; the compiler's log quiet unless --verbose; no terminal escape codes under mpirun."""
+
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENE = ROOT / "demos" / "bleb_poroelastic_per_point.toml"  # a network, two curves, a fluid
+DT = 4e-5  # the scene's step
+TINY = """name = "tiny"
+[networks.cell]
+center = [0.5, 0.5]
+model = "linear"
+mu_E = 1.0
+lambda_E = 1.0
+drag = 1.0
+radius = 0.3
+boundary_points = 16
+[time]
+t_end = 0.001
+dt = 0.0005
+"""
+
+
+def fem_poroib(args, cwd, nproc=1, env=None, timeout=300):
+    cmd = [sys.executable, "-m", "fem_poroib.cli", *map(str, args)]
+    if nproc > 1:
+        cmd = ["mpirun", "-n", str(nproc), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT), **(env or {})))
+
+
+def times(pvd):
+    return [float(d.get("timestep")) for d in ET.parse(pvd).getroot().iter("DataSet")]
+
+
+def test_run_writes_its_checkpoint_and_paraview_files_in_the_run_folder(tmp_path):
+    r = fem_poroib(["run", SCENE, "--t-end", 3 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
+    assert r.returncode == 0, r.stderr
+    checkpoint = tmp_path / "out" / "bleb_poroelastic_per_point" / "checkpoint.npz"
+    assert checkpoint.is_file() and f"final state in {checkpoint.relative_to(tmp_path)}" in r.stdout
+    assert not (ROOT / "demos" / "bleb_poroelastic_per_point.checkpoint.npz").exists()
+    pv = tmp_path / "pv"
+    expected = [0.0, DT, 2 * DT, 3 * DT]
+    for name in ("cytoskeleton", "membrane", "cortex", "fluid"):
+        assert np.allclose(times(pv / f"{name}.pvd"), expected, rtol=1e-9, atol=0), name
+    with meshio.xdmf.TimeSeriesReader(pv / "cytoskeleton.xdmf") as series:
+        series.read_points_cells()
+        steps = [series.read_data(k) for k in range(series.num_steps)]
+    assert np.allclose([t for t, _, _ in steps], expected, rtol=1e-9, atol=0)
+    assert all(sorted(f) == ["displacement", "force_density"] for _, f, _ in steps)
+    last = meshio.read(pv / "cytoskeleton_0003.vtu")
+    state = np.load(checkpoint)
+    q = state["cytoskeleton__q"]  # every node once, in input order, as the .vtu
+    assert np.array_equal(last.point_data["displacement"][:, :2], q)  # the run's final displacement
+    assert np.abs(q).max() > 0
+
+    # the files change no result: the same final state without them
+    plain = fem_poroib(["run", SCENE, "--t-end", 3 * DT, "--checkpoint", tmp_path / "plain.npz", "--progress", 0],
+                       tmp_path)
+    assert plain.returncode == 0, plain.stderr
+    other = np.load(tmp_path / "plain.npz")
+    floats = [k for k in state.files if state[k].dtype.kind == "f"]
+    assert floats and all(np.array_equal(state[k], other[k]) for k in floats)
+
+
+def test_a_restart_with_the_same_output_continues_the_series(tmp_path):
+    first = fem_poroib(["run", SCENE, "--t-end", 2 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
+    assert first.returncode == 0, first.stderr
+    checkpoint = tmp_path / "out" / "bleb_poroelastic_per_point" / "checkpoint.npz"
+    half = tmp_path / "half.npz"
+    checkpoint.rename(half)
+    r = fem_poroib(["run", SCENE, "--t-end", 4 * DT, "--restart", half, "--output", "pv", "--sample", DT,
+                    "--progress", 0], tmp_path)
+    assert r.returncode == 0, r.stderr
+    expected = [0.0, DT, 2 * DT, 3 * DT, 4 * DT]
+    assert np.allclose(times(tmp_path / "pv" / "membrane.pvd"), expected, rtol=1e-9, atol=0)
+    assert np.allclose(times(tmp_path / "pv" / "cytoskeleton.pvd"), expected, rtol=1e-9, atol=0)
+    with meshio.xdmf.TimeSeriesReader(tmp_path / "pv" / "cytoskeleton.xdmf") as series:
+        series.read_points_cells()
+        assert np.allclose([series.read_data(k)[0] for k in range(series.num_steps)], expected, rtol=1e-9, atol=0)
+
+
+def test_run_help_names_the_files_it_writes():
+    r = fem_poroib(["run", "--help"], ROOT)
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    for words in ("--output DIR", "--sample SECONDS", "--verbose", "--checkpoint", "--restart",
+                  "out/SCENE/checkpoint.npz", "meshio.read", "TimeSeriesReader", "NAME.pvd", "NAME.xdmf", "fluid.pvd"):
+        assert words in text, words
+
+
+def test_bad_sample_is_one_line(tmp_path):
+    r = fem_poroib(["run", SCENE, "--t-end", DT, "--sample", "-1", "--output", "pv"], tmp_path)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "sample" in lines[0], r.stderr
+
+
+def test_the_first_compile_is_quiet_unless_verbose(tmp_path):
+    """A fresh form cache: the forms are compiled, and no INFO line of the C build reaches the output."""
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    quiet = fem_poroib(["run", scene, "--progress", 0], tmp_path, env={"FEM_POROIB_CACHE": str(tmp_path / "c1")})
+    assert quiet.returncode == 0, quiet.stderr
+    assert any((tmp_path / "c1").rglob("*.so"))  # it did compile
+    assert "INFO" not in quiet.stdout + quiet.stderr, quiet.stdout + quiet.stderr
+    loud = fem_poroib(["run", scene, "--progress", 0, "--verbose"], tmp_path,
+                      env={"FEM_POROIB_CACHE": str(tmp_path / "c2")})
+    assert loud.returncode == 0, loud.stderr
+    assert "INFO" in loud.stdout + loud.stderr  # what the quiet run kept out
+
+
+def test_no_escape_codes_under_mpirun(tmp_path):
+    """numba's error colouring (colorama) resets the terminal colour at exit on any standard output that is a
+    terminal, which mpirun gives its ranks: fem_poroib turns the colouring off before numba loads."""
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY)
+    r = fem_poroib(["run", scene, "--progress", 0], tmp_path, nproc=2)
+    assert r.returncode == 0, r.stderr
+    assert "\x1b" not in r.stdout + r.stderr, repr(r.stdout + r.stderr)
+    coloured = fem_poroib(["run", scene, "--progress", 0], tmp_path, nproc=2,
+                          env={"NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING": ""})  # the colouring left on
+    assert coloured.returncode == 0, coloured.stderr
+    assert "\x1b" in coloured.stdout + coloured.stderr  # what the test would catch
