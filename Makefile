@@ -4,7 +4,10 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-scipy python3-numba \
-                python3-matplotlib python3-h5py python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin
+                python3-matplotlib python3-h5py python3-pytest python3-venv python3-setuptools python3-pip openmpi-bin \
+                $(DOCS_APT_PACKAGES)
+# `make docs`: Sphinx with MyST Markdown (Debian's; a set-up made before they were listed gets them from `make docs`).
+DOCS_APT_PACKAGES := python3-sphinx python3-myst-parser
 # FFTW plans make the Stokes solve ~2.5x faster than scipy.fft at N = 64; Debian 13 does not
 # ship python3-pyfftw, and fem_poroib then uses scipy.fft.
 # python3-mpi4py-fft: the slab-distributed Stokes solver (fem_poroib.distributed); its tests skip without it.
@@ -16,7 +19,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 NP ?= 2
 MPIRUN := mpirun -n $(NP)
 
-.PHONY: setup radial test benchmark clean
+.PHONY: setup radial test benchmark docs figures clean
 setup: $(VENV)/.installed
 
 $(VENV)/.apt:
@@ -48,5 +51,25 @@ test: setup
 benchmark: setup
 	$(PY) benchmarks/step_cost.py
 
+# The documentation as HTML in docs/_build/html: the Markdown pages, the README as the introduction, the
+# demos as pages made from their own source (docs/_ext/demo_pages.py); any warning fails the build.
+docs: setup
+	@SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	missing=$$(for p in $(DOCS_APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:" $$missing; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+	$(PY) -m sphinx -E -W --keep-going -q -b html docs docs/_build/html
+	@echo "docs built: docs/_build/html/index.html"
+
+# The documentation's figures, drawn again into docs/figures/ by the demos' own figure code, with
+# short but representative runs (FIGURES_RUN below).  Measured on 2 cores: see the times beside each.
+FIGURES := docs/figures
+FIGURES_RUN := out/figures
+figures: setup
+	mkdir -p $(FIGURES) $(FIGURES_RUN)
+	$(PY) benchmarks/figures.py --out $(FIGURES) --work $(FIGURES_RUN)
+
 clean:
-	rm -rf $(VENV) .cache
+	rm -rf $(VENV) .cache docs/_build docs/demos
