@@ -69,7 +69,7 @@ FIGURES := docs/figures
 FIGURES_RUN := out/figures
 figures: setup
 	mkdir -p $(FIGURES) $(FIGURES_RUN)
-	$(PY) benchmarks/figures.py --out $(FIGURES) --work $(FIGURES_RUN)
+	$(PY) docs/make_figures.py --work $(FIGURES_RUN)
 
 clean:
 	rm -rf $(VENV) .cache docs/_build docs/demos

@@ -1,9 +1,13 @@
-"""The README's API example runs as written (shortened only by its own final time)."""
+"""The README's API example runs as written (shortened only by its own final time); its scene example is
+checked and run."""
 
+import os
 import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -17,3 +21,29 @@ def test_readme_api_example_runs(tmp_path):
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().startswith("ok")
+
+
+def test_readme_scene_example_checks_and_runs(tmp_path):
+    """The README's scene example (a ```toml block with a [time] table), saved under the name the README
+    gives it: `fem-poroib check --build` accepts it and `fem-poroib run` runs it for 1/100 of its time,
+    writing its ParaView files."""
+    import tomllib
+
+    text = (ROOT / "README.md").read_text()
+    found = [m for m in re.finditer(r"```toml\n(.*?)```", text, flags=re.S) if "[time]" in m.group(1)]
+    if not found:
+        pytest.skip("the README has no scene example")
+    for match in found:
+        saved = re.search(r"`([\w.-]+\.toml)`", text[match.end():match.end() + 400])
+        scene = tmp_path / (saved.group(1) if saved else "scene.toml")
+        scene.write_text(match.group(1))
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        cli = [sys.executable, "-m", "fem_poroib.cli"]
+        check = subprocess.run([*cli, "check", scene.name, "--build"], capture_output=True, text=True, timeout=300,
+                               cwd=tmp_path, env=env)
+        assert check.returncode == 0 and "is valid" in check.stdout, check.stderr[-2000:]
+        t_end = tomllib.loads(match.group(1))["time"]["t_end"]
+        run = subprocess.run([*cli, "run", scene.name, "--t-end", repr(t_end / 100), "--output", "pv", "--progress",
+                              "0"], capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+        assert run.returncode == 0, run.stderr[-2000:]
+        assert (tmp_path / "out" / scene.stem / "checkpoint.npz").is_file() and any((tmp_path / "pv").glob("*.pvd"))
