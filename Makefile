@@ -64,7 +64,16 @@ docs: setup
 	@echo "docs built: docs/_build/html/index.html"
 
 # The documentation's figures, drawn again into docs/figures/ by the demos' own figure code, with
-# short but representative runs (FIGURES_RUN below).  Measured on 2 cores: see the times beside each.
+# short but representative runs (the list and flags: docs/make_figures.py; their own output in
+# out/figures/); each PNG at most 200 kB.  About 13 minutes on 2 cores, measured once with
+# `make figures` (wall seconds; the convergence runs re-measured alone):
+#   bleb_viscous_per_point.png      demos/bleb.py --model viscous (20 s, forward Euler)          163
+#   bleb_poroelastic_per_point.png  demos/bleb.py --model poroelastic --integrator rkc2 --dt 1e-3 407
+#   crawl_poroelastic.png           demos/crawl.py --model poroelastic --periods 0.25            107
+#   convergence.png, convergence_in_time.png  demos/convergence.py --N 32 64 128                 26
+#   torque.png                      demos/torque.py --N 32                                         10
+#   ball_poroelastic.png            demos/ball_in_flow.py --model poroelastic --N 16 --t-end 0.5    8
+#   work_precision.png              benchmarks/work_precision.py --grids 32 64 --repeats 1         49
 FIGURES := docs/figures
 FIGURES_RUN := out/figures
 figures: setup
