@@ -110,16 +110,17 @@ def test_file_size_limit_on_output_keeps_the_earlier_series(earlier, tmp_path):
 
 def test_file_size_limit_mid_run_under_mpi_fails_on_every_rank(earlier, tmp_path):
     out = copy_of(earlier, tmp_path)
-    pair = {k: v for k, v in snapshot(out).items() if k.startswith("network.")}
+    pair = {k: v for k, v in snapshot(out).items() if k in ("network.h5", "network.xdmf")}
     r = radial("--output", out, nproc=2, limit=150000, tmp=tmp_path)  # the first snapshot fits, the second not
     assert r.returncode == 2, r.stderr
     assert errors(r) == [f"radial_relaxation.py: error: output: cannot write {out}/network.h5 (File too large)"]
     assert "HDF5" not in r.stderr and "Traceback" not in r.stderr
     after = snapshot(out)
-    assert {k: v for k, v in after.items() if k.startswith("network.")} == pair  # the earlier pair intact
+    assert {k: v for k, v in after.items() if k in pair} == pair  # the earlier pair intact
     assert not leftovers(out)
-    listed = [d.get("file") for d in ET.parse(out / "fluid.pvd").getroot().iter("DataSet")]
-    assert all((out / f).exists() for f in listed)  # the collection names only files that exist
+    for collection in ("fluid.pvd", "network.pvd"):  # replaced by this run's series, as far as it got
+        listed = [d.get("file") for d in ET.parse(out / collection).getroot().iter("DataSet")]
+        assert listed and all((out / f).exists() for f in listed)  # the collection names only files that exist
 
 
 def test_file_size_limit_on_save_keeps_the_earlier_file(tmp_path):
