@@ -110,16 +110,17 @@ def test_file_size_limit_on_output_keeps_the_earlier_series(earlier, tmp_path):
 
 def test_file_size_limit_mid_run_under_mpi_fails_on_every_rank(earlier, tmp_path):
     out = copy_of(earlier, tmp_path)
-    pair = {k: v for k, v in snapshot(out).items() if k.startswith("network.")}
+    pair = {k: v for k, v in snapshot(out).items() if k in ("network.h5", "network.xdmf")}
     r = radial("--output", out, nproc=2, limit=150000, tmp=tmp_path)  # the first snapshot fits, the second not
     assert r.returncode == 2, r.stderr
     assert errors(r) == [f"radial_relaxation.py: error: output: cannot write {out}/network.h5 (File too large)"]
     assert "HDF5" not in r.stderr and "Traceback" not in r.stderr
     after = snapshot(out)
-    assert {k: v for k, v in after.items() if k.startswith("network.")} == pair  # the earlier pair intact
+    assert {k: v for k, v in after.items() if k in pair} == pair  # the earlier pair intact
     assert not leftovers(out)
-    listed = [d.get("file") for d in ET.parse(out / "fluid.pvd").getroot().iter("DataSet")]
-    assert all((out / f).exists() for f in listed)  # the collection names only files that exist
+    for collection in ("fluid.pvd", "network.pvd"):  # replaced by this run's series, as far as it got
+        listed = [d.get("file") for d in ET.parse(out / collection).getroot().iter("DataSet")]
+        assert listed and all((out / f).exists() for f in listed)  # the collection names only files that exist
 
 
 def test_file_size_limit_on_save_keeps_the_earlier_file(tmp_path):
@@ -274,8 +275,9 @@ def _times(pvd):
 def _xdmf_snapshots(out):
     """(time, displacement at the nodes sorted by position) of every snapshot, each data reference resolved."""
     root = ET.parse(out / "network.xdmf").getroot()
-    collection = next(g for g in root.iter("Grid") if g.get("Name") == "displacement"
-                      and g.get("CollectionType") == "Temporal")
+    collections = [g for g in root.iter("Grid") if g.get("CollectionType") == "Temporal"]
+    assert len(collections) == 1  # every field in one series (what meshio's TimeSeriesReader reads)
+    collection = collections[0]
     mesh = next(g for g in root.find("Domain").findall("Grid") if g.get("GridType") == "Uniform")
     found = []
     with h5py.File(out / "network.h5") as h5:
@@ -284,7 +286,8 @@ def _xdmf_snapshots(out):
         for grid in collection.findall("Grid"):
             own = grid.find("Geometry")
             geometry = (mesh.find("Geometry") if own is None else own).find("DataItem").text.split(":", 1)[1]
-            values = grid.find("Attribute").find("DataItem").text.split(":", 1)[1]
+            values = next(a for a in grid.findall("Attribute") if a.get("Name") == "displacement")
+            values = values.find("DataItem").text.split(":", 1)[1]
             x, q = h5[geometry][:, :2], h5[values][:, :2]
             found.append((float(grid.find("Time").get("Value")), q[np.lexsort(x.T)]))
     return found
@@ -300,7 +303,10 @@ def test_restart_into_the_output_folder_continues_the_series(earlier, tmp_path, 
     assert r.returncode == 0, r.stderr
     assert _times(out / "fluid.pvd") == [0.0, 0.01, 0.02]  # t <= 0.01 kept, 0.02 rewritten, 0.03 dropped
     assert sorted(p.name for p in out.iterdir()) == ["fluid.pvd", "fluid_0000.vti", "fluid_0001.vti",
-                                                      "fluid_0002.vti", "network.h5", "network.xdmf"]
+                                                      "fluid_0002.vti", "network.h5", "network.pvd",
+                                                      "network.xdmf", "network_0000.vtu", "network_0001.vtu",
+                                                      "network_0002.vtu"]
+    assert _times(out / "network.pvd") == [0.0, 0.01, 0.02]
     assert (out / "fluid_0000.vti").read_bytes() == first
     after = _xdmf_snapshots(out)
     assert [t for t, _ in after] == [0.0, 0.01, 0.02]
