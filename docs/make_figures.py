@@ -23,8 +23,8 @@ MAX_BYTES = 200_000  # each PNG; the whole folder stays under 3 MB
 PLAN = {
     "bleb_viscous_per_point.png": (["demos/bleb.py", "--model", "viscous", "--out", "{work}"],
                                    "bleb_viscous_per_point.png"),
-    "bleb_poroelastic_per_point.png": (["demos/bleb.py", "--model", "poroelastic", "--integrator", "rkc2",
-                                        "--dt", "1e-3", "--out", "{work}"], "bleb_poroelastic_per_point.png"),
+    "bleb_poroelastic_per_point.png": (["demos/bleb.py", "--model", "poroelastic", "--out", "{work}"],
+                                       "bleb_poroelastic_per_point.png"),
     "crawl_poroelastic.png": (["demos/crawl.py", "--model", "poroelastic", "--periods", "0.25", "--out", "{work}"],
                               "crawl_poroelastic.png"),
     "convergence.png": (["demos/convergence.py", "--N", "32", "64", "128", "--out", "{work}"], "error_vs_h.png"),
