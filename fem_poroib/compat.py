@@ -31,6 +31,8 @@ __all__ = [
     "create_mesh",
     "create_matrix",
     "assemble_matrix_into",
+    "expression_kernel",
+    "tabulate_intrinsic",
 ]
 
 
@@ -142,6 +144,53 @@ def assemble_matrix_into(A, compiled_form):
     dolfinx.fem.petsc.assemble_matrix(A, compiled_form)
     A.assemble()
     return A
+
+
+_EXPRESSION_PARAMS = inspect.signature(fem.Expression).parameters
+_EXPR_JIT_KEY = "jit_options" if "jit_options" in _EXPRESSION_PARAMS else "jit_params"
+_EXPR_FFCX_KEY = "form_compiler_options" if "form_compiler_options" in _EXPRESSION_PARAMS else "form_compiler_params"
+
+
+def expression_kernel(expr, tdim):
+    """Compile a UFL expression at one reference point with FFCx; (dolfinx Expression, address of its
+    float64 kernel).  Both versions name the compiled struct ``ufcx_expression`` and its member
+    ``tabulate_tensor_float64``; keep the Expression while the address is used."""
+    import cffi
+
+    options = {_EXPR_JIT_KEY: {"cache_dir": jit_cache_dir()}, _EXPR_FFCX_KEY: {}}  # fresh dicts: 0.5 edits its defaults
+    compiled = fem.Expression(expr, np.zeros((1, tdim)), **options)
+    kernel = compiled.ufcx_expression.tabulate_tensor_float64
+    return compiled, int(cffi.FFI().cast("uintptr_t", kernel))
+
+
+def tabulate_intrinsic():
+    """A numba intrinsic ``call(address, A, w, c, coordinate_dofs, entity_local_index, permutation)`` that
+    calls an FFCx ``tabulate_tensor`` kernel by its address with the arrays' data pointers.
+
+    FFCx 0.5-0.9 kernels take these six pointers; later ones add a seventh, ``void* custom_data``.  A
+    null seventh is passed: it is that argument where it exists, and where it does not the C calling
+    convention (arguments cleaned up by the caller) leaves it unread.
+    """
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def call(typingctx, address, A, w, c, coordinate_dofs, entity_local_index, permutation):
+        sig = types.void(address, A, w, c, coordinate_dofs, entity_local_index, permutation)
+
+        def codegen(context, builder, signature, args):
+            void_p = ir.IntType(8).as_pointer()
+            pointers = [builder.bitcast(context.make_array(ty)(context, builder, value).data, void_p)
+                        for ty, value in zip(signature.args[1:], args[1:])]
+            pointers.append(ir.Constant(void_p, None))
+            function = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [void_p] * 7).as_pointer())
+            builder.call(function, pointers)
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    return call
 
 
 # The XInclude namespace of dolfinx's XDMF files: "http://www.w3.org/2001/XInclude" in 0.5,

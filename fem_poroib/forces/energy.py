@@ -12,8 +12,15 @@ which dolfinx assembles from ``−ufl.derivative(E, q, v)``: no stress is coded 
 force density is ``F_k = F̃_k / dA_k`` (eq. 33).  A material is its strain energy density
 alone (:mod:`fem_poroib.forces.materials`).  For P1 elements A is constant on each cell, so
 W(A) is too and the one-point quadrature rule used by default integrates any W(A) exactly.
+
+A hyperelastic material takes, by default, the ``compiled`` force path
+(:mod:`fem_poroib.forces.compiled`): P = ∂W/∂A and C = ∂²W/∂A², derived from the same UFL W and
+compiled by FFCx, evaluated once per cell by a compiled loop.  ``force_path="dolfinx"`` keeps
+dolfinx's assembly of the whole form, which is also where a density that is not a function of A
+and constants alone goes (with a one-line notice).
 """
 
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -24,8 +31,11 @@ from petsc4py import PETSc
 
 from .. import compat
 from ..errors import ParameterError, check, is_real
+from .compiled import NotPointwise, PointwiseMaterial
 
-__all__ = ["EnergyForce", "HyperelasticForce"]
+__all__ = ["EnergyForce", "HyperelasticForce", "FORCE_PATHS"]
+
+FORCE_PATHS = ("compiled", "dolfinx")
 
 
 class EnergyForce:
@@ -41,7 +51,7 @@ class EnergyForce:
         self.energy_ufl = energy_ufl
         q = network.q
         self.force_ufl = -ufl.derivative(energy_ufl, q, ufl.TestFunction(network.V))
-        self.force_form = compat.form(self.force_ufl)
+        self._force_form = None
         self._energy_form = None
         self._stiffness_form = None
         self._curvature = None  # (direction Function, compiled v·(d²E/dq²)·v), made on first use
@@ -51,13 +61,32 @@ class EnergyForce:
         self._owned = self._array[: network.n_owned * d].reshape(-1, d)
         self._parallel = network.comm.size > 1
 
+    @property
+    def force_form(self):
+        """The compiled linear form −∂E/∂q (compiled on first use)."""
+        if self._force_form is None:
+            self._force_form = compat.form(self.force_ufl)
+        return self._force_form
+
     def compute(self):
         """Nodal forces on the owned nodes, (n_owned, d); valid until the next call."""
         self._array[:] = 0.0
-        compat.assemble_vector_into(self._array, self.force_form)
+        self._add_local_forces(self._array)
         if self._parallel:
             compat.scatter_reverse_add(self._work.x)
         return self._owned
+
+    def _add_local_forces(self, array):
+        """Add the owned cells' contributions to the local array (owned + ghost entries)."""
+        compat.assemble_vector_into(array, self.force_form)
+
+    def create_stiffness_matrix(self):
+        """A PETSc matrix with the pattern of the Hessian d²E/dq² (not yet filled)."""
+        return compat.create_matrix(self.stiffness_form())
+
+    def assemble_stiffness(self, A):
+        """Zero ``A`` (from :meth:`create_stiffness_matrix`) and assemble d²E/dq² at the current state into it."""
+        return compat.assemble_matrix_into(A, self.stiffness_form())
 
     @property
     def latest(self):
@@ -104,7 +133,7 @@ class EnergyForce:
 class HyperelasticForce(EnergyForce):
     """The forces of a hyperelastic :class:`Material`: E = ∫_Γ W(A) ds (eq. 30)."""
 
-    def __init__(self, network, material, quadrature_degree=1):
+    def __init__(self, network, material, quadrature_degree=1, force_path="compiled"):
         check(quadrature_degree >= 0, "quadrature_degree", "must be >= 0", quadrature_degree)
         self.material = material
         self._values = dict(material.parameters)
@@ -114,11 +143,49 @@ class HyperelasticForce(EnergyForce):
         self.constants = {k: fem.Constant(msh, PETSc.ScalarType(v)) for k, v in material.parameters.items()}
         A = ufl.Identity(network.dim) + ufl.grad(network.q)
         dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
-        if material.takes_parameters:
-            W = material.W(A, SimpleNamespace(**self.constants))
-        else:  # W(A): a density without named parameters
-            W = material.W(A)
-        super().__init__(network, W * dx)
+        super().__init__(network, self._density(A) * dx)
+        self._pointwise = None
+        self.force_path = force_path
+
+    @property
+    def force_path(self):
+        """``compiled`` (P = ∂W/∂A per cell, :mod:`~fem_poroib.forces.compiled`) or ``dolfinx`` (the
+        general assembly of the form); set it to change path (a density that is not pointwise in A
+        stays on ``dolfinx``, with a one-line notice)."""
+        return "dolfinx" if self._pointwise is None else "compiled"
+
+    @force_path.setter
+    def force_path(self, path):
+        check(path in FORCE_PATHS, "force_path", f"must be one of {', '.join(FORCE_PATHS)}", path)
+        if path == "dolfinx":
+            self._pointwise = None
+        elif self._pointwise is None:
+            try:
+                self._pointwise = PointwiseMaterial(self.network, self._density)
+            except NotPointwise as exc:
+                if self.network.comm.rank == 0:
+                    print(f"fem_poroib: notice: material {self.material.name!r} takes dolfinx's general assembly "
+                          f"({exc})", file=sys.stderr, flush=True)
+
+    def _density(self, A):
+        """The material's UFL W of a deformation gradient A, with its parameters as ``fem.Constant``."""
+        if self.material.takes_parameters:
+            return self.material.W(A, SimpleNamespace(**self.constants))
+        return self.material.W(A)  # W(A): a density without named parameters
+
+    def _add_local_forces(self, array):
+        if self._pointwise is None:
+            return super()._add_local_forces(array)
+        return self._pointwise.add_forces(array)
+
+    def create_stiffness_matrix(self):
+        A = self._pointwise.create_matrix(self.network.comm) if self._pointwise is not None else None
+        return A if A is not None else super().create_stiffness_matrix()
+
+    def assemble_stiffness(self, A):
+        if self._pointwise is None:
+            return super().assemble_stiffness(A)
+        return self._pointwise.assemble_hessian(A)
 
     def fingerprint(self):
         return {"material": self.material.name, **self._values}

@@ -46,7 +46,6 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from .. import compat
 from ..errors import InstabilityError, ParameterError, check, is_real
 from ..forces.energy import EnergyForce
 from .schemes import Integrator, register
@@ -75,7 +74,8 @@ class NetworkNewton:
     """Solve ξ w (q − q_Z)/(aΔt) = F̃_E(q) for a network's displacement q (eq. 1 of the module).
 
     ``force`` is an :class:`~fem_poroib.forces.EnergyForce` (a hyperelastic material or the spring
-    network): its ``compute()`` gives F̃_E, its ``stiffness_form()`` the Hessian.  Convergence: the
+    network): its ``compute()`` gives F̃_E, its ``create_stiffness_matrix()`` and
+    ``assemble_stiffness()`` the Hessian (its pattern made once, its values re-assembled in place).  Convergence: the
     residual's norm below ``rtol`` times the norm of the drag term ξ w q/(aΔt) plus that of the
     force, both at the iterate (so the test is relative to the size of what balances); or, once
     the residual stops falling, below ``floor_rtol`` times that: F̃ is a small difference of stresses
@@ -92,7 +92,7 @@ class NetworkNewton:
         self.comm = network.comm
         d = network.dim
         self._drag_w = np.repeat(drag * np.asarray(network.dA, dtype=float), d)  # ξ w per owned dof
-        self._A = compat.create_matrix(force.stiffness_form())
+        self._A = force.create_stiffness_matrix()
         self._diag = self._A.createVecLeft()
         self._r, self._dq = self._A.createVecLeft(), self._A.createVecRight()
         _default_solver_options(OPTIONS_PREFIX)
@@ -109,7 +109,7 @@ class NetworkNewton:
         return math.sqrt(self.comm.allreduce(float(np.dot(a, a)), op=MPI.SUM))
 
     def _refactor(self, shift):
-        compat.assemble_matrix_into(self._A, self.force.stiffness_form())
+        self.force.assemble_stiffness(self._A)
         self._diag.array[:] = shift * self._drag_w
         self._A.setDiagonal(self._diag, addv=PETSc.InsertMode.ADD_VALUES)
         self._A.assemble()

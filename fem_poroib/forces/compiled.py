@@ -1,0 +1,306 @@
+"""The force and Hessian of a hyperelastic material from its UFL W through FFCx's pointwise ∂W/∂A.
+
+For P1 simplices the deformation gradient A = I + ∇q is constant on each cell K, so the nodal
+forces and the energy's Hessian are (φ_a the hat functions, ∇φ_a their fixed reference gradients)
+
+    F̃_a = −|K| P(A_K) ∇φ_a,                     P = ∂W/∂A,
+    ∂²E/∂q_a,i ∂q_b,k = |K| C_ijkl(A_K) ∂_jφ_a ∂_lφ_b,   C = ∂²W/∂A²,
+
+summed over the cells.  The material is still its UFL density alone: P and C are ``ufl.diff`` of
+W(A) with respect to A, a ``ufl.variable`` standing for one cellwise value, compiled once by FFCx
+(a dolfinx Expression of a DG0 field).  A loop compiled by numba runs over the owned cells with the
+dof map, ∇φ_a and |K| prepared once: it forms A_K, calls the FFCx kernel through its address with
+the material's current ``fem.Constant`` values (so changing a parameter recompiles nothing), and
+scatters into the preallocated arrays.  Ghost contributions are left in the ghost entries, as
+dolfinx's own assembly leaves them, for the caller's reverse scatter.
+
+A density whose UFL expression holds anything besides A and constants (a Function, the spatial
+coordinate, ...) is not pointwise in A: :class:`NotPointwise` says why, and the force falls back to
+dolfinx's assembly of the whole form.
+"""
+
+import numba
+import numpy as np
+import ufl
+from petsc4py import PETSc
+from ufl.corealg.traversal import traverse_unique_terminals
+
+from .. import compat
+
+__all__ = ["NotPointwise", "PointwiseMaterial"]
+
+
+class NotPointwise(ValueError):
+    """The density's expression is not a function of A and constants alone (the reason is the message)."""
+
+
+def _reference_gradients(s, cells, d):
+    """∇φ_a of every cell, (n, d+1, d), and its measure |K|, (n,), from the reference positions ``s``."""
+    X = s[cells][:, :, :d]
+    edges = np.transpose(X[:, 1:, :] - X[:, :1, :], (0, 2, 1))  # columns: vertex k − vertex 0
+    inverse = np.linalg.inv(edges)
+    hat = np.vstack([-np.ones(d), np.eye(d)])  # reference gradients of the d+1 hat functions
+    grads = np.ascontiguousarray(np.einsum("ak,ckj->caj", hat, inverse))
+    volume = np.abs(np.linalg.det(edges)) / (2.0 if d == 2 else 6.0)
+    return grads, np.ascontiguousarray(volume)
+
+
+def _foreign_terminals(expr, allowed):
+    """Names of what ``expr`` depends on besides the coefficient ``allowed`` and constants."""
+    found = set()
+    for node in traverse_unique_terminals(expr):
+        if isinstance(node, ufl.classes.Coefficient) and node is not allowed:
+            found.add(f"coefficient {node}")
+        elif isinstance(node, ufl.classes.Argument):
+            found.add(f"argument {node}")
+        elif isinstance(node, ufl.classes.GeometricQuantity):
+            found.add(type(node).__name__)
+    return sorted(found)
+
+
+class PointwiseMaterial:
+    """P(A) (and C(A) on first use) of a density ``W(A)``, compiled by FFCx; forces and Hessian by cells.
+
+    ``density(A)`` returns the UFL W of a d×d UFL matrix A; it may use ``fem.Constant`` values
+    (read at every call).  Raises :class:`NotPointwise` if W depends on anything else.
+    """
+
+    def __init__(self, network, density):
+        d = network.dim
+        msh = network.mesh
+        self.dim = d
+        self._field = compat.function_space(msh, "DG", 0, size=d * d)
+        from dolfinx import fem
+
+        a = fem.Function(self._field)
+        self._A = ufl.variable(ufl.as_matrix([[a[i * d + j] for j in range(d)] for i in range(d)]))
+        W = density(self._A)
+        foreign = _foreign_terminals(W, a)
+        if foreign:
+            raise NotPointwise(f"W depends on {', '.join(foreign)}")
+        self._P = ufl.diff(W, self._A)
+        self._C = None
+        self._constants = list(ufl.algorithms.analysis.extract_constants(self._P))
+        self._P_expression, self._P_kernel = compat.expression_kernel(self._P, d)
+        self._C_kernel = None
+        n_cells = msh.topology.index_map(msh.topology.dim).size_local  # owned cells, first in dolfinx's order
+        self.cells = np.ascontiguousarray(compat.cell_dofs(network.V)[:n_cells], dtype=np.int32)
+        self.grads, self.volume = _reference_gradients(network.s_local, self.cells, d)
+        self._n_dofs = network.n_local * d
+        self._q = network.q
+        self._csr = None
+        self._shared = None
+
+    @staticmethod
+    def _pack(constants):
+        if not constants:
+            return np.zeros(1)
+        return np.concatenate([np.ravel(c.value) for c in constants]).astype(np.float64)
+
+    def add_forces(self, out):
+        """Add F̃ = −∂E/∂q of the owned cells to ``out`` (the local dof array, owned + ghost entries)."""
+        q = self._q_array()
+        cell_forces = _FORCE_LOOPS[self.dim]
+        cell_forces(out, q, self.cells, self.grads, self.volume, self._P_kernel, self._pack(self._constants))
+
+    # --- the Hessian --------------------------------------------------------------------------
+    def _hessian_kernel(self):
+        if self._C_kernel is None:
+            self._C = ufl.diff(self._P, self._A)
+            self._C_constants = list(ufl.algorithms.analysis.extract_constants(self._C))
+            self._C_expression, self._C_kernel = compat.expression_kernel(self._C, self.dim)
+        return self._C_kernel
+
+    def _structure(self):
+        """The local CSR pattern (rows and columns: local dofs) and where each cell entry lands in it."""
+        if self._csr is None:
+            indptr, indices = _csr_pattern(self.cells, self.dim, self._n_dofs)
+            positions = _cell_positions(indptr, indices, self.cells, self.dim)
+            self._csr = indptr, indices, positions, np.zeros(indices.size)
+        return self._csr
+
+    def create_matrix(self, comm):
+        """On one rank, an AIJ matrix whose value array is the one the Hessian loop fills (nothing is
+        copied at assembly); None on more ranks (the caller makes dolfinx's matrix instead)."""
+        if comm.size > 1:
+            return None
+        indptr, indices, _, values = self._structure()
+        n = self._n_dofs
+        A = PETSc.Mat().createAIJWithArrays((n, n), (indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
+                                                     values), bsize=self.dim, comm=PETSc.COMM_SELF)
+        values[:] = np.arange(values.size)  # the value array must be PETSc's own, not a copy
+        A.assemble()
+        shared = np.array_equal(A.getValuesCSR()[2], values)
+        values[:] = 0.0
+        if not shared:
+            A.destroy()
+            return None
+        self._shared = A
+        return A
+
+    def assemble_hessian(self, A):
+        """Assemble d²E/dq² of the owned cells into ``A``: in place if ``A`` is this object's
+        :meth:`create_matrix`, else (zeroed first) through local indices (the pattern of the Hessian
+        form and its local-to-global map, as dolfinx makes it); ``A`` is assembled after."""
+        kernel = self._hessian_kernel()
+        indptr, indices, positions, values = self._structure()
+        values[:] = 0.0
+        _HESSIAN_LOOPS[self.dim](values, positions, self._q_array(), self.cells, self.grads, self.volume, kernel,
+                                 self._pack(self._C_constants))
+        if A is not self._shared:
+            A.zeroEntries()
+            A.setValuesLocalCSR(indptr, indices, values, addv=PETSc.InsertMode.ADD_VALUES)
+        A.assemble()
+        return A
+
+    def _q_array(self):
+        return self._q.x.array  # owned + ghost entries, as current as the network keeps them
+
+
+# --- the compiled loops ------------------------------------------------------------------------
+
+_call = compat.tabulate_intrinsic()
+
+
+@numba.njit(cache=True)
+def _forces_2d(out, q, cells, grads, volume, kernel, constants):
+    A = np.zeros(4)
+    P = np.zeros(4)
+    coords = np.zeros(12)
+    eli = np.zeros(2, np.int32)
+    perm = np.zeros(2, np.uint8)
+    for c in range(cells.shape[0]):
+        n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
+        g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
+            grads[c, 2, 0], grads[c, 2, 1]
+        A[0] = 1.0 + q[n0] * g00 + q[n1] * g10 + q[n2] * g20
+        A[1] = q[n0] * g01 + q[n1] * g11 + q[n2] * g21
+        A[2] = q[n0 + 1] * g00 + q[n1 + 1] * g10 + q[n2 + 1] * g20
+        A[3] = 1.0 + q[n0 + 1] * g01 + q[n1 + 1] * g11 + q[n2 + 1] * g21
+        P[:] = 0.0
+        _call(kernel, P, A, constants, coords, eli, perm)
+        v = volume[c]
+        p00, p01, p10, p11 = v * P[0], v * P[1], v * P[2], v * P[3]
+        out[n0] -= p00 * g00 + p01 * g01
+        out[n0 + 1] -= p10 * g00 + p11 * g01
+        out[n1] -= p00 * g10 + p01 * g11
+        out[n1 + 1] -= p10 * g10 + p11 * g11
+        out[n2] -= p00 * g20 + p01 * g21
+        out[n2 + 1] -= p10 * g20 + p11 * g21
+
+
+@numba.njit(cache=True)
+def _forces_3d(out, q, cells, grads, volume, kernel, constants):
+    A = np.zeros(9)
+    P = np.zeros(9)
+    coords = np.zeros(12)
+    eli = np.zeros(2, np.int32)
+    perm = np.zeros(2, np.uint8)
+    for c in range(cells.shape[0]):
+        n0, n1, n2, n3 = cells[c, 0] * 3, cells[c, 1] * 3, cells[c, 2] * 3, cells[c, 3] * 3
+        for i in range(3):
+            q0, q1, q2, q3 = q[n0 + i], q[n1 + i], q[n2 + i], q[n3 + i]
+            for j in range(3):
+                A[3 * i + j] = (1.0 if i == j else 0.0) + q0 * grads[c, 0, j] + q1 * grads[c, 1, j] \
+                    + q2 * grads[c, 2, j] + q3 * grads[c, 3, j]
+        P[:] = 0.0
+        _call(kernel, P, A, constants, coords, eli, perm)
+        v = volume[c]
+        p0, p1, p2, p3, p4, p5, p6, p7, p8 = v * P[0], v * P[1], v * P[2], v * P[3], v * P[4], v * P[5], \
+            v * P[6], v * P[7], v * P[8]
+        for a in range(4):
+            n = cells[c, a] * 3
+            ga0, ga1, ga2 = grads[c, a, 0], grads[c, a, 1], grads[c, a, 2]
+            out[n] -= p0 * ga0 + p1 * ga1 + p2 * ga2
+            out[n + 1] -= p3 * ga0 + p4 * ga1 + p5 * ga2
+            out[n + 2] -= p6 * ga0 + p7 * ga1 + p8 * ga2
+
+
+_FORCE_LOOPS = {2: _forces_2d, 3: _forces_3d}
+
+
+@numba.njit(inline="always")
+def _hessian_body(values, positions, q, cells, grads, volume, kernel, constants, d):
+    """The Hessian loop for a dimension ``d`` known when compiling (inlined into the callers below)."""
+    nv = d + 1
+    m = nv * d
+    A = np.zeros(d * d)
+    C = np.zeros(d * d * d * d)
+    T = np.zeros((nv, d, d, d))  # T[a, i, k, l] = Σ_j C_ijkl ∂_jφ_a
+    K = np.zeros(m * m)
+    coords = np.zeros(12)
+    eli = np.zeros(2, np.int32)
+    perm = np.zeros(2, np.uint8)
+    for c in range(cells.shape[0]):
+        for i in range(d):
+            for j in range(d):
+                s = 1.0 if i == j else 0.0
+                for a in range(nv):
+                    s += q[cells[c, a] * d + i] * grads[c, a, j]
+                A[i * d + j] = s
+        C[:] = 0.0
+        _call(kernel, C, A, constants, coords, eli, perm)
+        v = volume[c]
+        for a in range(nv):
+            for i in range(d):
+                for k in range(d):
+                    for l in range(d):
+                        s = 0.0
+                        for j in range(d):
+                            s += C[((i * d + j) * d + k) * d + l] * grads[c, a, j]
+                        T[a, i, k, l] = v * s
+        for a in range(nv):
+            for i in range(d):
+                for b in range(nv):
+                    for k in range(d):
+                        s = 0.0
+                        for l in range(d):
+                            s += T[a, i, k, l] * grads[c, b, l]
+                        K[(a * d + i) * m + b * d + k] = s
+        for e in range(m * m):
+            values[positions[c, e]] += K[e]
+
+
+@numba.njit(cache=True)
+def _hessian_2d(values, positions, q, cells, grads, volume, kernel, constants):
+    _hessian_body(values, positions, q, cells, grads, volume, kernel, constants, 2)
+
+
+@numba.njit(cache=True)
+def _hessian_3d(values, positions, q, cells, grads, volume, kernel, constants):
+    _hessian_body(values, positions, q, cells, grads, volume, kernel, constants, 3)
+
+
+_HESSIAN_LOOPS = {2: _hessian_2d, 3: _hessian_3d}
+
+
+@numba.njit(cache=True)
+def _cell_positions(indptr, indices, cells, d):
+    """For every cell entry (row a·d+i, column b·d+k of the local matrix), its index in the CSR arrays."""
+    nc, nv = cells.shape
+    m = nv * d
+    positions = np.empty((nc, m * m), np.int64)
+    for c in range(nc):
+        for a in range(nv):
+            for i in range(d):
+                r = cells[c, a] * d + i
+                lo, hi = indptr[r], indptr[r + 1]
+                for b in range(nv):
+                    for k in range(d):
+                        col = cells[c, b] * d + k
+                        p = lo + np.searchsorted(indices[lo:hi], col)
+                        positions[c, (a * d + i) * m + b * d + k] = p
+    return positions
+
+
+def _csr_pattern(cells, d, n_dofs):
+    """Rows and columns of the local dofs the owned cells couple (sorted, unique per row)."""
+    nc, nv = cells.shape
+    dofs = (cells[:, :, None] * d + np.arange(d)).reshape(nc, nv * d).astype(np.int64)
+    rows = np.repeat(dofs, nv * d, axis=1).ravel()
+    cols = np.tile(dofs, (1, nv * d)).ravel()
+    key = np.unique(rows * n_dofs + cols)
+    rows, cols = key // n_dofs, key % n_dofs
+    indptr = np.zeros(n_dofs + 1, np.int32)
+    np.add.at(indptr, rows + 1, 1)
+    return np.cumsum(indptr).astype(np.int32), cols.astype(np.int32)
