@@ -54,7 +54,7 @@ from fem_poroib import radial  # noqa: E402
 from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 from fem_poroib.errors import check  # noqa: E402
 from fem_poroib.fluid import GRID_LAYOUTS, FluidCoupling  # noqa: E402
-from fem_poroib.forces import elastic_force  # noqa: E402
+from fem_poroib.forces import FORCE_PATHS, elastic_force  # noqa: E402
 from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
 from fem_poroib.reference import RadialProblem  # noqa: E402
 from fem_poroib.system import PoroelasticSystem  # noqa: E402
@@ -88,6 +88,7 @@ def run_case(args):
     problem = RadialProblem(dim=3)  # the ball of fem_poroib.radial, its mesh edge --mesh-h (default 1/N)
     net = radial.network(problem, args.mesh_h or 1.0 / N, comm)
     force = elastic_force("neo-hookean", net, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
+    force.force_path = args.force_path
     comm.barrier()
     total_peak = peak_mb()  # the mesh's construction may have been the largest so far
     reset = reset_peak()    # so the grid's cost is measured from here, not hidden below that peak
@@ -119,7 +120,8 @@ def run_case(args):
                         "x_planes": slab[0].stop - slab[0].start, "vector_field_mb": share, "ghost_mb": ghost}, root=0)
     if comm.rank != 0:
         return None
-    return {"N": N, "grid": args.grid, "ranks": comm.size, "nodes": net.n_global, "mesh_h": args.mesh_h or 1.0 / N,
+    return {"N": N, "grid": args.grid, "force_path": args.force_path, "ranks": comm.size, "nodes": net.n_global,
+            "mesh_h": args.mesh_h or 1.0 / N,
             "steps": args.steps, "dt": args.dt, "median_s": medians, "per_rank": rows, "state": problem or "ok",
             "max_displacement": q_max}
 
@@ -127,7 +129,7 @@ def run_case(args):
 def launch_case(args, N, mesh_h, grid, ranks):
     cmd = shlex.split(args.mpirun) + ["-n", str(ranks), sys.executable, str(Path(__file__).resolve()), "--case",
                                       "--N", str(N), "--grid", grid, "--steps", str(args.steps),
-                                      "--warmup", str(args.warmup)]
+                                      "--warmup", str(args.warmup), "--force-path", args.force_path]
     if args.dt is not None:
         cmd += ["--dt", repr(args.dt)]
     if mesh_h:
@@ -210,6 +212,8 @@ def main(argv=None):
     parser.add_argument("--grids", nargs="+", choices=GRID_LAYOUTS, default=list(GRID_LAYOUTS))
     parser.add_argument("--grid", choices=GRID_LAYOUTS, default="distributed", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=10, help="timed steps per case")
+    parser.add_argument("--force-path", dest="force_path", choices=FORCE_PATHS, default="compiled",
+                        help="the elastic force's path (compiled: ∂W/∂A per cell; dolfinx: the form's assembly)")
     parser.add_argument("--warmup", type=int, default=2, help="untimed steps first (compilation, FFT plans)")
     parser.add_argument("--dt", type=float, default=None,
                         help="time step (default 2.5e-4 (16 h)², h the network's edge: a quarter of the explicit "

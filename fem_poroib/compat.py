@@ -151,13 +151,19 @@ _EXPR_JIT_KEY = "jit_options" if "jit_options" in _EXPRESSION_PARAMS else "jit_p
 _EXPR_FFCX_KEY = "form_compiler_options" if "form_compiler_options" in _EXPRESSION_PARAMS else "form_compiler_params"
 
 
-def expression_kernel(expr, tdim):
+# dolfinx's default C flags, and -fno-math-errno: pow() no longer sets errno, so the compiler may compute
+# the same pow(J, 2/3) once where FFCx's derivative of W writes it many times (same values, bit for bit).
+EXPRESSION_CFLAGS = ("-O2", "-g0", "-fno-math-errno")
+
+
+def expression_kernel(expr, tdim, cflags=EXPRESSION_CFLAGS):
     """Compile a UFL expression at one reference point with FFCx; (dolfinx Expression, address of its
     float64 kernel).  Both versions name the compiled struct ``ufcx_expression`` and its member
     ``tabulate_tensor_float64``; keep the Expression while the address is used."""
     import cffi
 
-    options = {_EXPR_JIT_KEY: {"cache_dir": jit_cache_dir()}, _EXPR_FFCX_KEY: {}}  # fresh dicts: 0.5 edits its defaults
+    jit = {"cache_dir": jit_cache_dir(), "cffi_extra_compile_args": list(cflags)}
+    options = {_EXPR_JIT_KEY: jit, _EXPR_FFCX_KEY: {}}  # fresh dicts: 0.5 edits its defaults
     compiled = fem.Expression(expr, np.zeros((1, tdim)), **options)
     kernel = compiled.ufcx_expression.tabulate_tensor_float64
     return compiled, int(cffi.FFI().cast("uintptr_t", kernel))

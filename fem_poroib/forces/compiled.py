@@ -249,14 +249,15 @@ def _hessian_body(values, positions, q, cells, grads, volume, kernel, constants,
                         for j in range(d):
                             s += C[((i * d + j) * d + k) * d + l] * grads[c, a, j]
                         T[a, i, k, l] = v * s
-        for a in range(nv):
-            for i in range(d):
-                for b in range(nv):
-                    for k in range(d):
-                        s = 0.0
-                        for l in range(d):
-                            s += T[a, i, k, l] * grads[c, b, l]
-                        K[(a * d + i) * m + b * d + k] = s
+        for r in range(m):  # K is symmetric (C_ijkl = C_klij): the upper triangle, mirrored
+            a, i = r // d, r % d
+            for e in range(r, m):
+                b, k = e // d, e % d
+                s = 0.0
+                for l in range(d):
+                    s += T[a, i, k, l] * grads[c, b, l]
+                K[r * m + e] = s
+                K[e * m + r] = s
         for e in range(m * m):
             values[positions[c, e]] += K[e]
 
@@ -279,7 +280,7 @@ def _cell_positions(indptr, indices, cells, d):
     """For every cell entry (row a·d+i, column b·d+k of the local matrix), its index in the CSR arrays."""
     nc, nv = cells.shape
     m = nv * d
-    positions = np.empty((nc, m * m), np.int64)
+    positions = np.empty((nc, m * m), np.int32)
     for c in range(nc):
         for a in range(nv):
             for i in range(d):
