@@ -22,6 +22,7 @@ dolfinx's assembly of the whole form.
 import numba
 import numpy as np
 import ufl
+from dolfinx import fem
 from petsc4py import PETSc
 from ufl.corealg.traversal import traverse_unique_terminals
 
@@ -69,9 +70,11 @@ class PointwiseMaterial:
         d = network.dim
         msh = network.mesh
         self.dim = d
+        n_cells = msh.topology.index_map(msh.topology.dim).size_local  # owned cells, first in dolfinx's order
+        self.cells = np.ascontiguousarray(compat.cell_dofs(network.V)[:n_cells], dtype=np.int32)
+        if self.cells.shape[1] != d + 1 or msh.topology.dim != d:
+            raise NotPointwise(f"the network's cells are not P1 simplices of dimension {d}")
         self._field = compat.function_space(msh, "DG", 0, size=d * d)
-        from dolfinx import fem
-
         a = fem.Function(self._field)
         self._A = ufl.variable(ufl.as_matrix([[a[i * d + j] for j in range(d)] for i in range(d)]))
         W = density(self._A)
@@ -83,8 +86,6 @@ class PointwiseMaterial:
         self._constants = list(ufl.algorithms.analysis.extract_constants(self._P))
         self._P_expression, self._P_kernel = compat.expression_kernel(self._P, d)
         self._C_kernel = None
-        n_cells = msh.topology.index_map(msh.topology.dim).size_local  # owned cells, first in dolfinx's order
-        self.cells = np.ascontiguousarray(compat.cell_dofs(network.V)[:n_cells], dtype=np.int32)
         self.grads, self.volume = _reference_gradients(network.s_local, self.cells, d)
         self._n_dofs = network.n_local * d
         self._q = network.q
