@@ -125,18 +125,23 @@ def plot(report, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    k = report["kernels"]
+    fig, ax = plt.subplots(1, 2 if k else 1, figsize=(11 if k else 6.5, 4.5), squeeze=False)
+    ax = ax[0]
     markers = dict(zip(report["rows"], "osD^v<>ph*"))
     for name, rows in report["rows"].items():
         for N in sorted({r["N"] for r in rows}):
             pts = sorted((r["wall_s"], r["L2"]) for r in rows if r["N"] == N)
-            ax[0].loglog(*zip(*pts), marker=markers[name], ls="-", lw=0.8, ms=5,
+            ax[0].loglog(*zip(*pts), marker=markers[name], ls="--" if "rtol" in name else "-", lw=0.8, ms=5,
                          color=plt.cm.viridis(math.log2(N / 32) / 3), label=f"{name}" if N == 32 else None)
     ax[0].axhline(TARGET, color="gray", lw=0.6, ls=":")
     ax[0].set(xlabel="wall time of the stepping loop (s)", ylabel="L2 error at t = 0.1 / q_max",
-              title="work against precision (colour: N = 32 ... 256)")
+              title="work against precision (colour: N = 32 ... 256; dashed: error-controlled)")
     ax[0].legend(fontsize=7)
-    k = report["kernels"]
+    if not k:  # the kernels are compared at N = 64 only when the plan runs it
+        fig.tight_layout()
+        save_figure_atomic(fig, path)
+        return
     names = [r["kernel"] for r in k]
     ax[1].bar(np.arange(len(k)) - 0.2, [r["L2"] for r in k], 0.4, label="L2 (explicit, N = 64)")
     ax[1].set_yscale("log")

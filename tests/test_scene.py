@@ -77,8 +77,10 @@ def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
         (lambda t: t.replace("wavelength = 1200.0, period", "period"), r"networks\.cytoskeleton\.active: must be \{ A ="),
         (lambda t: t.replace('integrator = "rkc2"', 'integrator = "rk4"'),
          r"time\.integrator: must be one of explicit-euler, heun, rkc2, backward-euler, sdirk2"),
-        (lambda t: t.replace("initial_layer = 0.05", "initial_layer = -1.0"),
+        (lambda t: t.replace("rtol = 3e-4", "initial_layer = -1.0"),
          r"time\.initial_layer: must be a finite number >= 0"),
+        (lambda t: t.replace("rtol = 3e-4", "rtol = 3e-4\ninitial_layer = 0.05"),
+         r"time\.initial_layer: with time\.rtol the error controller resolves the initial layer"),
     ],
 )
 def test_bad_crawl_scenes(tmp_path, edit, message):
@@ -173,7 +175,7 @@ def test_per_rank_checkpoint_of_a_crawl_restarts_on_any_rank_count(tmp_path):
     """A .ckpt folder (every rank its own file: network, adhesion points; membrane in rank 0's) written by
     2 ranks: restarted on 2 ranks it continues bit for bit, on 1 rank to rounding."""
     scene = str(DEMOS / "crawl_poroelastic.toml")
-    common = ["--set", "time.adapt_every=0.02", "--progress", "0"]
+    common = ["--set", "time.rtol=none", "--set", "time.dt=2e-3", "--set", "time.initial_layer=0.05", "--set", "time.adapt_every=0.02", "--progress", "0"]
     straight, ck = tmp_path / "s.npz", tmp_path / "h.ckpt"
     assert cli("run", scene, "--t-end", "0.06", "--checkpoint", str(straight), *common, nproc=2).returncode == 0
     r = cli("run", scene, "--t-end", "0.04", "--checkpoint", str(ck), *common, nproc=2)
@@ -218,7 +220,8 @@ def test_crawl_scene_restart_is_bit_identical(tmp_path):
 def test_poroelastic_crawl_restart_with_rkc2_is_bit_identical(tmp_path):
     """rkc2 through the initial layer and its re-estimated stages: a restart continues exactly."""
     a, b, _ = _run_straight_and_restarted(tmp_path, "crawl_poroelastic.toml",
-                                          ["--set", "time.adapt_every=0.02", "--progress", "0"], "0.1", "0.04")
+                                          ["--set", "time.rtol=none", "--set", "time.dt=2e-3", "--set", "time.initial_layer=0.05", "--set", "time.adapt_every=0.02",
+                                           "--progress", "0"], "0.1", "0.04")
     assert int(a["steps"]) == int(b["steps"]) == 50 and int(a["integrator__stages"]) >= 10
     for key in ("adhesion__X", "cytoskeleton__q", "membrane__X"):
         assert np.array_equal(a[key], b[key]), key
