@@ -618,7 +618,8 @@ def main(argv=None):
                      help="write ParaView files of every network, curve and the fluid to this folder (see below)")
     run.add_argument("--sample", type=float, default=None, metavar="SECONDS",
                      help=f"simulated time between ParaView snapshots (default: t_end/{SNAPSHOTS}; with a fixed dt, "
-                          "rounded to a whole number of steps)")
+                          "rounded to a whole number of steps, which the snapshots then leave unchanged; with a "
+                          "tolerance a step ends at every snapshot)")
     run.add_argument("--checkpoint", default=None,
                      help="checkpoint file, .npz or a .ckpt folder (default: out/SCENE/checkpoint.npz)")
     run.add_argument("--checkpoint-every", dest="checkpoint_every", type=float, default=0.0,

@@ -12,7 +12,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE = ROOT / "demos" / "bleb_poroelastic_per_point.toml"  # a network, two curves, a fluid
-DT = 4e-5  # the scene's step
+DT = 4e-5  # fixed steps of forward Euler (the scene's own steps are error-controlled: FIXED asks for these)
+FIXED = ["--set", "time.integrator=explicit-euler", "--set", f"time.dt={DT}", "--set", "time.rtol=none"]
 TINY = """name = "tiny"
 [networks.cell]
 center = [0.5, 0.5]
@@ -41,7 +42,7 @@ def times(pvd):
 
 
 def test_run_writes_its_checkpoint_and_paraview_files_in_the_run_folder(tmp_path):
-    r = fem_poroib(["run", SCENE, "--t-end", 3 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
+    r = fem_poroib(["run", SCENE, *FIXED, "--t-end", 3 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
     assert r.returncode == 0, r.stderr
     checkpoint = tmp_path / "out" / "bleb_poroelastic_per_point" / "checkpoint.npz"
     assert checkpoint.is_file() and f"final state in {checkpoint.relative_to(tmp_path)}" in r.stdout
@@ -62,7 +63,7 @@ def test_run_writes_its_checkpoint_and_paraview_files_in_the_run_folder(tmp_path
     assert np.abs(q).max() > 0
 
     # the files change no result: the same final state without them
-    plain = fem_poroib(["run", SCENE, "--t-end", 3 * DT, "--checkpoint", tmp_path / "plain.npz", "--progress", 0],
+    plain = fem_poroib(["run", SCENE, *FIXED, "--t-end", 3 * DT, "--checkpoint", tmp_path / "plain.npz", "--progress", 0],
                        tmp_path)
     assert plain.returncode == 0, plain.stderr
     other = np.load(tmp_path / "plain.npz")
@@ -71,12 +72,12 @@ def test_run_writes_its_checkpoint_and_paraview_files_in_the_run_folder(tmp_path
 
 
 def test_a_restart_with_the_same_output_continues_the_series(tmp_path):
-    first = fem_poroib(["run", SCENE, "--t-end", 2 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
+    first = fem_poroib(["run", SCENE, *FIXED, "--t-end", 2 * DT, "--output", "pv", "--sample", DT, "--progress", 0], tmp_path)
     assert first.returncode == 0, first.stderr
     checkpoint = tmp_path / "out" / "bleb_poroelastic_per_point" / "checkpoint.npz"
     half = tmp_path / "half.npz"
     checkpoint.rename(half)
-    r = fem_poroib(["run", SCENE, "--t-end", 4 * DT, "--restart", half, "--output", "pv", "--sample", DT,
+    r = fem_poroib(["run", SCENE, *FIXED, "--t-end", 4 * DT, "--restart", half, "--output", "pv", "--sample", DT,
                     "--progress", 0], tmp_path)
     assert r.returncode == 0, r.stderr
     expected = [0.0, DT, 2 * DT, 3 * DT, 4 * DT]
@@ -97,7 +98,7 @@ def test_run_help_names_the_files_it_writes():
 
 
 def test_bad_sample_is_one_line(tmp_path):
-    r = fem_poroib(["run", SCENE, "--t-end", DT, "--sample", "-1", "--output", "pv"], tmp_path)
+    r = fem_poroib(["run", SCENE, *FIXED, "--t-end", DT, "--sample", "-1", "--output", "pv"], tmp_path)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and "sample" in lines[0], r.stderr
 
@@ -128,3 +129,12 @@ def test_no_escape_codes_under_mpirun(tmp_path):
                           env={"NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING": ""})  # the colouring left on
     assert coloured.returncode == 0, coloured.stderr
     assert "\x1b" in coloured.stdout + coloured.stderr  # what the test would catch
+
+
+def test_an_error_controlled_run_writes_its_snapshots_at_the_sample_times(tmp_path):
+    """The scene's own (error-controlled) steps land on every sample time, so the snapshots are there."""
+    r = fem_poroib(["run", SCENE, "--t-end", 0.002, "--output", "pv", "--sample", 0.001, "--progress", 0], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "error-controlled" in r.stdout
+    for name in ("cytoskeleton", "membrane", "fluid"):
+        assert np.allclose(times(tmp_path / "pv" / f"{name}.pvd"), [0.0, 0.001, 0.002], rtol=1e-12, atol=0), name
