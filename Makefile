@@ -65,10 +65,10 @@ docs: setup
 
 # The documentation's figures, drawn again into docs/figures/ by the demos' own figure code, with
 # short but representative runs (the list and flags: docs/make_figures.py; their own output in
-# out/figures/); each PNG at most 200 kB.  About 13 minutes on 2 cores, measured once with
-# `make figures` (wall seconds; the convergence runs re-measured alone):
+# out/figures/); each PNG at most 200 kB.  About 10 minutes on 2 cores, measured with
+# `make figures` (wall seconds; the convergence and poroelastic bleb runs re-measured later):
 #   bleb_viscous_per_point.png      demos/bleb.py --model viscous (20 s, forward Euler)          163
-#   bleb_poroelastic_per_point.png  demos/bleb.py --model poroelastic --integrator rkc2 --dt 1e-3 407
+#   bleb_poroelastic_per_point.png  demos/bleb.py --model poroelastic (its error-controlled rkc2)  216
 #   crawl_poroelastic.png           demos/crawl.py --model poroelastic --periods 0.25            107
 #   convergence.png, convergence_in_time.png  demos/convergence.py --N 32 64 128                 26
 #   torque.png                      demos/torque.py --N 32                                         10
