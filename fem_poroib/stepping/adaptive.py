@@ -163,7 +163,6 @@ class AdaptiveStepper:
         self.rho = None
         self.since_rho = 0
         self.accepted = self.rejected_accuracy = self.rejected_stability = self.rejected_convergence = 0
-        self._solver_failures = set()
         self.dt_min, self.dt_max = math.inf, 0.0
         self.smallest_tried = math.inf
         self._saved = system.copy_state()
@@ -268,18 +267,15 @@ class AdaptiveStepper:
         if self.explicit and self.since_rho >= RHO_EVERY:
             self.estimate_rho()
 
-    def fail(self, why):
-        """An attempt its solver could not finish (collective, on every rank): what to judge it by."""
-        self._solver_failures.add(why)
-        return why
-
-    def reject(self, dt, err, problem):
-        """Put the state back and propose a smaller Δt; False if it would fall below the floor."""
+    def reject(self, dt, err, problem, solver_failed=False):
+        """Put the state back and propose a smaller Δt; False if it would fall below the floor.
+        ``problem``: what made the state unusable, or why the solver could not finish the attempt
+        (``solver_failed``); None for a step rejected for accuracy."""
         self.system.set_state(self._saved)
         self.system.sync()
         self.smallest_tried = min(self.smallest_tried, dt)
         if problem is not None:
-            if problem in self._solver_failures:
+            if solver_failed:
                 self.rejected_convergence += 1
             else:
                 self.rejected_stability += 1

@@ -205,7 +205,7 @@ class Simulation:
             try:
                 errors, end = self.integrator.attempt(dt, stepper.start)
             except NewtonFailure as exc:  # raised on every rank together: a rejection, retried at a shorter step
-                errors, end, failure = None, None, stepper.fail(str(exc))
+                errors, end, failure = None, None, str(exc)
             system.clock.t = t
             err, problem = stepper.judge(errors, failure)
             if problem is None and err <= 1.0:
@@ -213,7 +213,7 @@ class Simulation:
                 control.shift_origin(t + dt, self.step_count + 1)
                 control.dt, control.rho = stepper.dt, stepper.rho
                 return
-            if not stepper.reject(dt, err, problem):
+            if not stepper.reject(dt, err, problem, solver_failed=failure is not None):
                 self._give_up(dt, err, problem)
 
     def _give_up(self, dt, err, problem):
