@@ -31,8 +31,9 @@ KEYS = ("pressure_jump_initial", "pressure_jump_final", "pressure_jump_change_pe
         "tip_um", "area_change_percent", "leak_onset_s", "wall_s")
 
 
-def run(model, reading, index, label, sets, t_end, dt, folder):
+def run(model, reading, index, label, sets, t_end, dt, folder, integrator=None):
     summary = run_demo("bleb.py", ["--model", model, "--reading", reading, "--t-end", repr(t_end),
+                                   *(["--integrator", integrator] if integrator else []),
                                    "--sample", repr(min(0.05, t_end)),
                                    "--out", Path(folder) / str(index),
                                    "--progress", "0", *[f"--set={s}" for s in sets],
@@ -47,7 +48,8 @@ def main(argv=None):
     parser.add_argument("--model", choices=("viscous", "poroelastic"), default="viscous")
     parser.add_argument("--reading", choices=("per-point", "literal"), default="per-point")
     parser.add_argument("--t-end", dest="t_end", type=float, default=20.0)
-    parser.add_argument("--dt", type=float, default=None, help="time step (default: the scene's)")
+    parser.add_argument("--dt", type=float, default=None, help="a fixed time step (default: the scene's steps, error-controlled for the poroelastic cell)")
+    parser.add_argument("--integrator", default=None, help="the runs' integrator (default: the scene's)")
     parser.add_argument("--only", nargs="+", default=None, choices=sorted(VARIANTS), metavar="VARIANT",
                         help="run only these variants")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)
@@ -58,7 +60,8 @@ def main(argv=None):
     chosen = {k: v for k, v in VARIANTS.items() if (args.only is None or k in args.only)
               and (args.model == "poroelastic" or not k.startswith(NETWORK_ONLY))}
     with tempfile.TemporaryDirectory() as folder, ThreadPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(lambda ikv: run(args.model, args.reading, ikv[0], *ikv[1], args.t_end, args.dt, folder),
+        rows = list(pool.map(lambda ikv: run(args.model, args.reading, ikv[0], *ikv[1], args.t_end, args.dt, folder,
+                                             args.integrator),
                              enumerate(chosen.items())))
     print(f"{args.model}, {args.reading}, t = 0..{args.t_end:g} s")
     print("| variant | pressure jump: start -> end | change | peak of front-rear | tip above the neck | membrane area |")

@@ -37,6 +37,9 @@ def main(argv=None):
     parser.add_argument("--model", choices=("elastic", "poroelastic"), default="elastic")
     parser.add_argument("--periods", type=float, default=2.0)
     parser.add_argument("--only", nargs="+", default=None, choices=sorted(VARIANTS), metavar="VARIANT")
+    parser.add_argument("--dt", default=None, help="a fixed time step for every run (default: the scene's steps)")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE", default=[],
+                        help="a scene change for every run (repeatable), before each variant's own")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
@@ -49,7 +52,8 @@ def main(argv=None):
             i, (label, sets) = item
             s = run_demo("crawl.py", ["--model", args.model, "--periods", repr(args.periods), "--progress", "0",
                                       "--out", Path(folder) / str(i), "--snapshots", "2",
-                                      *[f"--set={x}" for x in sets]], Path(folder) / f"{i}.json")
+                                      *(["--dt", args.dt] if args.dt else []),
+                                      *[f"--set={x}" for x in [*args.set, *sets]]], Path(folder) / f"{i}.json")
             return {"variant": label, "set": sets, **({"unstable": True} if s is None else {k: s[k] for k in KEYS})}
 
         rows = list(pool.map(one, enumerate(chosen.items())))

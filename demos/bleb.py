@@ -285,7 +285,8 @@ def parse(argv):
                         help="Table 1's curve stiffnesses as printed (literal) or divided by the squared point "
                              "spacing (per-point, the default: the reading that reproduces the paper)")
     parser.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (s; default: the scene's)")
-    parser.add_argument("--dt", type=float, default=None, help="time step (s; default: the scene's)")
+    parser.add_argument("--dt", type=float, default=None, help="a fixed time step (s; it removes the scene's tolerance unless --rtol is given, then it is "
+                        "the first step tried; default: the scene's steps)")
     parser.add_argument("--sample", type=float, default=0.01, help="time between measurements (s)")
     parser.add_argument("--progress", type=float, default=10.0, help="wall seconds between progress lines")
     add_output_arguments(parser, "out/bleb", "fluid, curves, network")

@@ -447,7 +447,7 @@ def _run(args):
     from .scene import build, describe, load_scene
 
     comm = MPI.COMM_WORLD
-    scene = load_scene(args.scene, scene_changes(args.set, rtol=args.rtol, atol=args.atol))
+    scene = load_scene(args.scene, scene_changes(args.set, rtol=args.rtol, atol=args.atol, dt=args.dt))
     t_end = final_time(scene.time.t_end if args.t_end is None else args.t_end)
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
@@ -460,7 +460,8 @@ def _run(args):
     say = printer(comm)
     for line in describe(built):
         say(line)
-    sim = scene_simulation(built, scene.time.dt, checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
+    dt = scene.time.dt if args.dt is None else within(args.dt, "dt", t_end, "t-end")
+    sim = scene_simulation(built, dt, checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
                            progress_every=args.progress, t_end=t_end,
                            failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz")
     if args.restart:
@@ -614,6 +615,9 @@ def main(argv=None):
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scene")
     run.add_argument("--t-end", dest="t_end", type=float, default=None, help="final time (default: the scene's)")
+    run.add_argument("--dt", type=float, default=None,
+                     help="a fixed time step (s; it removes the scene's tolerance unless --rtol is given, then it is "
+                          "the first step tried); default: the scene's time.dt or error control")
     run.add_argument("--output", default=None, metavar="DIR",
                      help="write ParaView files of every network, curve and the fluid to this folder (see below)")
     run.add_argument("--sample", type=float, default=None, metavar="SECONDS",

@@ -214,8 +214,6 @@ def test_sdirk2_estimate_is_second_order_and_filtered_by_the_stage_matrix():
     (ξw/(γΔt) + d²E/dq²) ẽ = ξw/(γΔt) e, checked by multiplying back with the Hessian assembled at
     the end of the step (to 1e-3: the kept factorisation is of the Hessian at the state where the
     step's Newton iteration last factorised, a little earlier)."""
-    from petsc4py import PETSc
-
     from fem_poroib import compat
 
     estimates = []
@@ -242,7 +240,6 @@ def test_sdirk2_estimate_is_second_order_and_filtered_by_the_stage_matrix():
     e = raw["e"].reshape(-1)
     assert np.linalg.norm(back - e) < 1e-3 * np.linalg.norm(e)
     assert np.linalg.norm(errors[integ.body]) < 0.9 * np.linalg.norm(e)  # the stiff part is damped
-    assert isinstance(H, PETSc.Mat)
 
 
 def test_sdirk2_global_error_follows_the_tolerance():

@@ -53,6 +53,31 @@ def test_density_not_pointwise_falls_back_with_a_notice(network, capfd):
     assert np.isfinite(force.compute()).all()
 
 
+def test_a_parameter_that_vanishes_from_the_stress_falls_back(network, capfd):
+    """W = τ tr(A) + W_nH with the pre-stress τ made first: τ is gone from ∂²W/∂A², where FFCx 0.5 and
+    0.9 lay out the kernel's constants differently; the material takes dolfinx's assembly (one notice)
+    and its force and Hessian are right."""
+
+    def prestressed(A, p):
+        return p.tau * ufl.tr(A) + neo_hookean(0.05, 0.05).W(A, p)
+
+    material = Material("prestressed", prestressed, {"tau": 0.01, "mu_E": 0.05, "lambda_E": 0.05})
+    force = HyperelasticForce(network, material)
+    err = capfd.readouterr().err
+    assert force.force_path == "dolfinx"
+    if network.comm.rank == 0:
+        assert err.count("\n") == 1 and "tau" in err and "vanish" in err
+    plain = HyperelasticForce(network, neo_hookean(0.05, 0.05))
+    assert np.abs(force.compute() - plain.compute()).max() > 0  # τ acts
+
+
+def test_force_path_is_fixed_once_a_stiffness_matrix_exists(network):
+    force = HyperelasticForce(network, neo_hookean(0.05, 0.05))
+    force.create_stiffness_matrix()
+    with pytest.raises(ParameterError, match="force_path: cannot change once a stiffness matrix"):
+        force.force_path = "dolfinx"
+
+
 def test_bad_force_path(network):
     with pytest.raises(ParameterError, match="force_path"):
         HyperelasticForce(network, neo_hookean(0.05, 0.05), force_path="fast")

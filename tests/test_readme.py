@@ -31,8 +31,7 @@ def test_readme_scene_example_checks_and_runs(tmp_path):
 
     text = (ROOT / "README.md").read_text()
     found = [m for m in re.finditer(r"```toml\n(.*?)```", text, flags=re.S) if "[time]" in m.group(1)]
-    if not found:
-        pytest.skip("the README has no scene example")
+    assert found, "the README has no scene example"
     for match in found:
         saved = re.search(r"`([\w.-]+\.toml)`", text[match.end():match.end() + 400])
         scene = tmp_path / (saved.group(1) if saved else "scene.toml")

@@ -46,6 +46,17 @@ def _reference_gradients(s, cells, d):
     return grads, np.ascontiguousarray(volume)
 
 
+def _vanishing_constants(expr, names):
+    """Names (``names``: constant → name, else UFL's) of the constants of ``expr`` that its evaluated
+    derivatives no longer contain."""
+    from ufl.algorithms.apply_algebra_lowering import apply_algebra_lowering
+    from ufl.algorithms.apply_derivatives import apply_derivatives
+
+    before = ufl.algorithms.analysis.extract_constants(expr)
+    after = set(ufl.algorithms.analysis.extract_constants(apply_derivatives(apply_algebra_lowering(expr))))
+    return [names.get(c, str(c)) for c in before if c not in after]
+
+
 def _foreign_terminals(expr, allowed):
     """Names of what ``expr`` depends on besides the coefficient ``allowed`` and constants."""
     found = set()
@@ -63,10 +74,12 @@ class PointwiseMaterial:
     """P(A) (and C(A) on first use) of a density ``W(A)``, compiled by FFCx; forces and Hessian by cells.
 
     ``density(A)`` returns the UFL W of a d×d UFL matrix A; it may use ``fem.Constant`` values
-    (read at every call).  Raises :class:`NotPointwise` if W depends on anything else.
+    (read at every call; ``names`` maps them to the parameter names notices use).  Raises
+    :class:`NotPointwise` if W depends on anything else, or if a constant of W vanishes from P or C
+    (FFCx 0.5 and 0.9 would then lay the kernel's constants out differently).
     """
 
-    def __init__(self, network, density):
+    def __init__(self, network, density, names=None):
         d = network.dim
         msh = network.mesh
         self.dim = d
@@ -82,7 +95,13 @@ class PointwiseMaterial:
         if foreign:
             raise NotPointwise(f"W depends on {', '.join(foreign)}")
         self._P = ufl.diff(W, self._A)
-        self._C = None
+        self._C = ufl.diff(self._P, self._A)
+        for name, expr in (("∂W/∂A", self._P), ("∂²W/∂A²", self._C)):
+            # FFCx lays out a kernel's constants from the expression before (0.9) or after (0.5) its
+            # derivatives are applied: the same list either way unless differentiation removes one
+            lost = _vanishing_constants(expr, names or {})
+            if lost:
+                raise NotPointwise(f"the parameter(s) {', '.join(lost)} of W vanish from {name}")
         self._constants = list(ufl.algorithms.analysis.extract_constants(self._P))
         self._P_expression, self._P_kernel = compat.expression_kernel(self._P, d)
         self._C_kernel = None
@@ -91,6 +110,7 @@ class PointwiseMaterial:
         self._q = network.q
         self._csr = None
         self._shared = None
+        self._scratch = None  # the loop's values for another matrix than the shared one
 
     @staticmethod
     def _pack(constants):
@@ -107,7 +127,6 @@ class PointwiseMaterial:
     # --- the Hessian --------------------------------------------------------------------------
     def _hessian_kernel(self):
         if self._C_kernel is None:
-            self._C = ufl.diff(self._P, self._A)
             self._C_constants = list(ufl.algorithms.analysis.extract_constants(self._C))
             self._C_expression, self._C_kernel = compat.expression_kernel(self._C, self.dim)
         return self._C_kernel
@@ -123,7 +142,7 @@ class PointwiseMaterial:
     def create_matrix(self, comm):
         """On one rank, an AIJ matrix whose value array is the one the Hessian loop fills (nothing is
         copied at assembly); None on more ranks (the caller makes dolfinx's matrix instead)."""
-        if comm.size > 1:
+        if comm.size > 1 or self._shared is not None:  # one matrix only shares the loop's value array
             return None
         indptr, indices, _, values = self._structure()
         n = self._n_dofs
@@ -145,6 +164,10 @@ class PointwiseMaterial:
         form and its local-to-global map, as dolfinx makes it); ``A`` is assembled after."""
         kernel = self._hessian_kernel()
         indptr, indices, positions, values = self._structure()
+        if A is not self._shared and self._shared is not None:  # not into the shared matrix's own storage
+            if self._scratch is None:
+                self._scratch = np.zeros_like(values)
+            values = self._scratch
         values[:] = 0.0
         _HESSIAN_LOOPS[self.dim](values, positions, self._q_array(), self.cells, self.grads, self.volume, kernel,
                                  self._pack(self._C_constants))

@@ -145,6 +145,7 @@ class HyperelasticForce(EnergyForce):
         dx = ufl.dx(domain=msh, metadata={"quadrature_degree": quadrature_degree})
         super().__init__(network, self._density(A) * dx)
         self._pointwise = None
+        self._stiffness_matrices = 0
         self.force_path = force_path
 
     @property
@@ -157,11 +158,16 @@ class HyperelasticForce(EnergyForce):
     @force_path.setter
     def force_path(self, path):
         check(path in FORCE_PATHS, "force_path", f"must be one of {', '.join(FORCE_PATHS)}", path)
+        if self._stiffness_matrices and path != self.force_path:
+            raise ParameterError("force_path", "cannot change once a stiffness matrix was made for this force "
+                                 "(its pattern and storage are the path's): choose it before the implicit solver "
+                                 "is built", path)
         if path == "dolfinx":
             self._pointwise = None
         elif self._pointwise is None:
             try:
-                self._pointwise = PointwiseMaterial(self.network, self._density)
+                self._pointwise = PointwiseMaterial(self.network, self._density,
+                                                    names={c: k for k, c in self.constants.items()})
             except NotPointwise as exc:
                 if self.network.comm.rank == 0:
                     print(f"fem_poroib: notice: material {self.material.name!r} takes dolfinx's general assembly "
@@ -179,6 +185,7 @@ class HyperelasticForce(EnergyForce):
         return self._pointwise.add_forces(array)
 
     def create_stiffness_matrix(self):
+        self._stiffness_matrices += 1
         A = self._pointwise.create_matrix(self.network.comm) if self._pointwise is not None else None
         return A if A is not None else super().create_stiffness_matrix()
 

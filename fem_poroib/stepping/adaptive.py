@@ -242,9 +242,9 @@ class AdaptiveStepper:
     def judge(self, errors, failure=None):
         """(error measure, what is wrong with the state or None) after an attempt (collective);
         ``failure``: why the attempt could not finish (an implicit stage's solver did not converge)."""
+        problem = self.system.state_check()  # also on a failed attempt: it clears what the attempt flagged
         if failure is not None:
             return math.nan, failure
-        problem = self.system.state_check()
         err = self.norm(errors, self._before) / self.factor if problem is None else math.nan
         if problem is None and not math.isfinite(err):
             problem = "NaN/Inf in the error estimate"

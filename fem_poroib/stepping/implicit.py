@@ -13,8 +13,9 @@ network drag equation
     ξ w (X − Z)/(aΔt) = F̃_E(X)                                             (1)
 
 for a known explicit target Z and stage coefficient a, by Newton's method whose Jacobian
-ξ w/(aΔt) I + d²E/dX² is assembled by dolfinx from the second UFL derivative of the energy
-(the same energy whose first derivative gives the force) and solved by a PETSc KSP (default: a
+ξ w/(aΔt) I + d²E/dX² is assembled from the second UFL derivative of the energy (the same
+energy whose first derivative gives the force; per cell from the compiled ∂²W/∂A² of a
+hyperelastic material, else by dolfinx, ``EnergyForce.assemble_stiffness``) and solved by a PETSc KSP (default: a
 direct LU factorisation, MUMPS where PETSc has it, so it runs in parallel; any KSP/PC through the
 options prefix ``fem_poroib_newton_``).  The factorisation is kept across Newton iterations and
 steps while each iteration still cuts the residual by at least ``refactor_ratio``: for the small
@@ -54,7 +55,8 @@ __all__ = ["NewtonFailure", "NetworkNewton", "ImplicitIntegrator", "BackwardEule
 
 COUPLINGS = ("lagged", "iterated")
 OPTIONS_PREFIX = "fem_poroib_newton_"
-SLOW_NEWTON = 4  # Newton iterations of one solve above which an error-controlled run holds Δt
+SLOW_NEWTON = 10  # Newton iterations of one solve above which an error-controlled run holds Δt (with a kept
+# factorisation contracting by 0.1 or better, about what 10⁻¹⁰ takes from an O(1) start)
 
 
 class NewtonFailure(InstabilityError):
@@ -132,7 +134,14 @@ class NetworkNewton:
             self._refactor(shift)
         e = np.asarray(error, dtype=float)
         self._r.array[:] = self._drag_w * shift * e.reshape(-1)
-        self.ksp.solve(self._r, self._dq)
+        try:
+            self.ksp.solve(self._r, self._dq)
+        except PETSc.Error as exc:  # e.g. a zero pivot of a refactorised, nearly inverted state
+            raise NewtonFailure(f"the linear solve filtering the error estimate failed (PETSc error {exc.ierr})") \
+                from None
+        if self.ksp.getConvergedReason() < 0:
+            raise NewtonFailure(f"the linear solve filtering the error estimate did not converge "
+                                f"(KSP reason {self.ksp.getConvergedReason()})")
         self.seconds += time.perf_counter() - tick
         return self._dq.array.reshape(e.shape).copy()
 

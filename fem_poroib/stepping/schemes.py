@@ -75,6 +75,11 @@ class Integrator:
         ``end`` of the step before: computed once, used twice)."""
         raise NotImplementedError(f"{self.name} has no error estimate")
 
+    def converging_slowly(self):
+        """True if the last step's nonlinear solves converged slowly (an implicit scheme's signal to
+        the error controller not to grow Δt); explicit schemes have none."""
+        return False
+
     def state(self):
         return {}
 

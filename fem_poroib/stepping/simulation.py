@@ -303,6 +303,8 @@ class Simulation:
             culprit = self.guard.restore()
             self.step_count = self.guard.kept_step
             self.control.shift_origin(self.guard.kept_t, self.step_count)  # steps of varying length: the kept time
+            if self.control.adaptive is not None:
+                self.control.adaptive.start = None  # the velocities were of the bad state
             where = self._write_failure()
             try:
                 limit = self.stable_dt()
