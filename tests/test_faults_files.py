@@ -65,7 +65,7 @@ def errors(r):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith(("-----", "mca_"))]
     mpirun = ("Primary job", "a non-zero exit code", "mpirun detected", "the job to be terminated",
               "Process name", "Exit code", "The first process", "prterun detected",
-              "/opal/mca/", "reachable pairing")  # Open MPI 5's own notices and transport warnings
+              "/opal/mca/", "reachable pairing", "PMIX ERROR")  # Open MPI 5's own notices and transport warnings
     return [ln for ln in lines if not any(m in ln for m in mpirun)]
 
 
