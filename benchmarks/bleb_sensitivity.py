@@ -17,6 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from demo_runs import run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
 from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
+from fem_poroib.stepping import INTEGRATORS  # noqa: E402
 
 VARIANTS = {
     "Table 1": [],
@@ -49,7 +50,8 @@ def main(argv=None):
     parser.add_argument("--reading", choices=("per-point", "literal"), default="per-point")
     parser.add_argument("--t-end", dest="t_end", type=float, default=20.0)
     parser.add_argument("--dt", type=float, default=None, help="a fixed time step (default: the scene's steps, error-controlled for the poroelastic cell)")
-    parser.add_argument("--integrator", default=None, help="the runs' integrator (default: the scene's)")
+    parser.add_argument("--integrator", choices=list(INTEGRATORS), default=None,
+                        help="the runs' integrator (default: the scene's)")
     parser.add_argument("--only", nargs="+", default=None, choices=sorted(VARIANTS), metavar="VARIANT",
                         help="run only these variants")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)

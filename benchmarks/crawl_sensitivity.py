@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from demo_runs import run_demo, save_rows  # noqa: E402  (it puts the package on sys.path)
-from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
+from fem_poroib.cli import ArgumentParser, parse_dt, run_main, scene_overrides  # noqa: E402
 
 ACTIVE = "networks.cytoskeleton.active={{ A = {A}, wavelength = 1200.0, period = 100.0 }}"
 VARIANTS = {
@@ -45,6 +45,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if not (0 < args.periods < float("inf")):
         parser.error(f"argument --periods: must be finite and > 0, got {args.periods}")
+    parse_dt(args.dt)  # auto or a number, checked before any run (a bad one would fail every run alike)
+    scene_overrides(args.set)  # each KEY=VALUE
     chosen = {k: v for k, v in VARIANTS.items() if (args.only is None or k in args.only)
               and (args.model == "poroelastic" or not k.startswith("k_connect"))}
     with tempfile.TemporaryDirectory() as folder, ThreadPoolExecutor(args.jobs) as pool:

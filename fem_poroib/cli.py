@@ -452,6 +452,7 @@ def _run(args):
     check(math.isfinite(args.checkpoint_every) and args.checkpoint_every >= 0, "checkpoint-every",
           "must be a finite simulated time >= 0", args.checkpoint_every)
     sample = t_end / SNAPSHOTS if args.sample is None else within(args.sample, "sample", t_end, "t-end")
+    dt = scene.time.dt if args.dt is None else within(args.dt, "dt", t_end, "t-end")
     checkpoint = args.checkpoint or str(run_folder(args.scene) / "checkpoint.npz")
     check_checkpoint(checkpoint, comm)
     if args.output:
@@ -460,7 +461,6 @@ def _run(args):
     say = printer(comm)
     for line in describe(built):
         say(line)
-    dt = scene.time.dt if args.dt is None else within(args.dt, "dt", t_end, "t-end")
     sim = scene_simulation(built, dt, checkpoint_path=checkpoint, checkpoint_interval=args.checkpoint_every,
                            progress_every=args.progress, t_end=t_end,
                            failure_path=str(Path(checkpoint).with_suffix("")) + ".last_good.npz")
