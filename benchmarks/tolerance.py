@@ -43,7 +43,7 @@ from fem_poroib.reference import RadialExact, normalized_errors  # noqa: E402
 
 T_END = 0.1
 TOLERANCES = (1e-3, 1e-4, 1e-5, 1e-6)
-INTEGRATORS = ("explicit-euler", "heun", "rkc2", "sdirk2")
+INTEGRATORS = ("explicit-euler", "heun", "rkc2", "rkc2-split", "sdirk2")
 
 
 def reference_run(N):

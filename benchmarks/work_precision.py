@@ -8,7 +8,9 @@ factorisation is inside), the median of ``--repeats`` runs (one run at N = 256).
 explicit schemes the default step (the largest round value below half the estimated limit,
 ``auto``) and fractions of it; for the implicit ones and rkc2 fixed steps from 0.02 down;
 ``rkc2-layer`` is rkc2 with the first 0.01 in forward-Euler substeps (the initial data's boundary
-layer excites the stiff modes, which rkc2 damps only weakly).  ``NAME (rtol)`` is the integrator
+layer excites the stiff modes, which rkc2 damps only weakly); ``rkc2-split`` takes rkc2's stages on
+the network's drag alone and the fluid's velocity as a forcing linear in time over the step (two
+fluid solves a step).  ``NAME (rtol)`` is the integrator
 with error-controlled steps (:mod:`fem_poroib.stepping.adaptive`) at the tolerances rtol = 1e-3 ...
 1e-6 instead of fixed steps; its rows also hold the tolerance and the rejected steps.  The delta
 kernels are compared at N = 64.
@@ -49,11 +51,13 @@ FULL = {  # integrator: (grids, steps); "auto/k" is the default explicit step di
     "heun": ((32, 64, 128, 256), ("auto", "auto/2")),
     "rkc2": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),
     "rkc2-layer": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),  # rkc2 with the first 0.01 in Euler substeps
+    "rkc2-split": ((32, 64, 128, 256), (0.01, 0.005, 0.0025)),  # rkc2 on the drag, the fluid a linear forcing
     "backward-euler": ((32, 64, 128, 256), (0.01, 0.005, 0.0025, 0.00125)),
     "sdirk2": ((32, 64, 128, 256), (0.02, 0.01, 0.005, 0.0025)),
     "explicit-euler (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4")),
     "heun (rtol)": ((32, 64, 128, 256), ("rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
     "rkc2 (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
+    "rkc2-split (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5", "rtol=1e-6")),
     "sdirk2 (rtol)": ((32, 64, 128, 256), ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5")),
 }
 QUICK = {name: ((32,), steps[:2]) for name, (_, steps) in FULL.items()}
@@ -128,7 +132,7 @@ def plot(report, path):
     k = report["kernels"]
     fig, ax = plt.subplots(1, 2 if k else 1, figsize=(11 if k else 6.5, 4.5), squeeze=False)
     ax = ax[0]
-    markers = dict(zip(report["rows"], "osD^v<>ph*"))
+    markers = dict(zip(report["rows"], "osD^v<>ph*XPd8H"))
     for name, rows in report["rows"].items():
         for N in sorted({r["N"] for r in rows}):
             pts = sorted((r["wall_s"], r["L2"]) for r in rows if r["N"] == N)

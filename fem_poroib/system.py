@@ -166,6 +166,7 @@ class ImmersedSystem:
         self._Fspread = np.zeros((total, d))
         self.force = [self._F[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
         self.velocity = [self._V[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
+        self._drag_velocity = [np.zeros_like(v) for v in self.velocity]
         inv = []
         for b in self.bodies:
             w = np.asarray(b.structure.weights, dtype=float)
@@ -175,7 +176,8 @@ class ImmersedSystem:
         self._spreads = [bool(b.structure.spreads) for b in self.bodies]
         self.u_grid = None  # the last Eulerian velocity
         self.timers = dict.fromkeys(PHASES, 0.0)
-        self.evaluations = 0
+        self.evaluations = 0  # of velocities()
+        self.force_evaluations = 0  # of the forces alone (drag_velocities)
 
     def mobility(self, i):
         """1/(ζ w) of body ``i``'s points, (n_owned, 1): its velocity per nodal force (None: moves with the fluid)."""
@@ -230,6 +232,22 @@ class ImmersedSystem:
             self._V += self.background(self._positions(), self.clock.t)
         self.evaluations += 1
         return self.velocity
+
+    def drag_velocities(self, evaluate=True):
+        """The part of dX/dt a body's own drag gives, F̃/(ζ w) (zero for a body without one): with
+        ``evaluate`` the forces alone are computed at the current state (no fluid), else those of
+        the last evaluation are used.  A list of arrays, valid until the next call."""
+        t0 = time.perf_counter()
+        forces = self.body_forces() if evaluate else self.force
+        for F, D, inv in zip(forces, self._drag_velocity, self._inv_drag_w):
+            if inv is None:
+                D[:] = 0.0
+            else:
+                np.multiply(F, inv, out=D)
+        if evaluate:
+            self.timers["force"] += time.perf_counter() - t0
+            self.force_evaluations += 1
+        return self._drag_velocity
 
     def _fluid_forcing(self, strict):
         """The grid force density: every body's nodal forces F̃ spread at its points (Σ f h^d = Σ F̃),
@@ -356,15 +374,15 @@ class ImmersedSystem:
     def untimed(self):
         """Evaluations inside this block (a stability estimate, a diagnostic) leave the phase timers
         and the evaluation count as they were."""
-        timers, evaluations = dict(self.timers), self.evaluations
+        timers, evaluations, forces = dict(self.timers), self.evaluations, self.force_evaluations
         try:
             yield self
         finally:
-            self.timers, self.evaluations = timers, evaluations
+            self.timers, self.evaluations, self.force_evaluations = timers, evaluations, forces
 
     def reset_timers(self):
         self.timers = dict.fromkeys(PHASES, 0.0)
-        self.evaluations = 0
+        self.evaluations = self.force_evaluations = 0
 
 
 class PoroelasticSystem(ImmersedSystem):

@@ -106,14 +106,15 @@ def test_global_error_follows_the_tolerance(name, tolerances):
     assert all(e < 3 * rtol * motion for e, rtol in zip(errs, tolerances)), (errs, motion)
 
 
-def test_rejection_restores_the_state_bit_for_bit():
+@pytest.mark.parametrize("name", ["rkc2", "rkc2-split"])
+def test_rejection_restores_the_state_bit_for_bit(name):
     """A rejected attempt on the crawling cell (network, membrane, links, adhesion points) leaves
     every array of the state, the adhesion points included, exactly as before."""
     from fem_poroib.scene import build, load_scene
 
     built = build(load_scene(DEMOS / "crawl_elastic.toml"))
     system = built.system
-    sim = Simulation(system, "rkc2", rtol=1e-3, t_end=1.0, **{k: v for k, v in built.scene.time.stepping().items()
+    sim = Simulation(system, name, rtol=1e-3, t_end=1.0, **{k: v for k, v in built.scene.time.stepping().items()
                                                               if k not in ("integrator", "rtol", "atol",
                                                                            "initial_layer")})
     sim.advance(3)
@@ -170,12 +171,15 @@ def test_a_tolerance_that_cannot_be_met_stops_with_exit_3(tmp_path):
     assert "cannot be met" in r.stderr and "dt fell to" in r.stderr and "the largest force:" in r.stderr
 
 
-@pytest.mark.parametrize("nproc, scene", [(1, "bleb_viscous_per_point.toml"), (1, "crawl_elastic.toml"),
-                                         (2, "bleb_poroelastic_per_point.toml")])
-def test_adaptive_restart_continues_bit_for_bit(tmp_path, nproc, scene):
+@pytest.mark.parametrize("nproc, scene, name", [(1, "bleb_viscous_per_point.toml", "rkc2"),
+                                               (1, "crawl_elastic.toml", "rkc2"),
+                                               (2, "bleb_poroelastic_per_point.toml", "rkc2"),
+                                               (2, "bleb_poroelastic_per_point.toml", "rkc2-split")])
+def test_adaptive_restart_continues_bit_for_bit(tmp_path, nproc, scene, name):
     """Checkpointed mid-run and continued by a new Simulation: the end state, the time, Δt and the
-    controller's counts are the uninterrupted run's, bit for bit (tests/adaptive_restart_check.py)."""
-    r = launch([ROOT / "tests" / "adaptive_restart_check.py", DEMOS / scene, tmp_path], nproc, timeout=300)
+    controller's counts are the uninterrupted run's, bit for bit (tests/adaptive_restart_check.py;
+    rkc2-split's steps there are bounded by its forcing, the membrane moving with the fluid)."""
+    r = launch([ROOT / "tests" / "adaptive_restart_check.py", DEMOS / scene, tmp_path, name], nproc, timeout=300)
     assert r.returncode == 0 and "identical" in r.stdout, r.stdout + r.stderr
 
 

@@ -65,9 +65,11 @@ def test_work_precision_quick(tmp_path):
     bench("work_precision.py", "--quick", "--repeats", "1", "--json", str(path), "--csv", str(tmp_path / "wp.csv"),
           "--png", str(tmp_path / "wp.png"))
     report = json.loads(path.read_text())
-    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "backward-euler", "sdirk2",
-                                   "explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "sdirk2 (rtol)"}
-    for name in ("explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "sdirk2 (rtol)"):  # the tolerance sweeps' rows
+    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "rkc2-split", "backward-euler",
+                                   "sdirk2", "explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "rkc2-split (rtol)",
+                                   "sdirk2 (rtol)"}
+    sweeps = ("explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "rkc2-split (rtol)", "sdirk2 (rtol)")
+    for name in sweeps:  # the tolerance sweeps' rows
         assert all({"integrator", "rtol", "N", "L2", "wall_s", "steps", "rejected"} <= set(r)
                    for r in report["rows"][name])
     for name, rows in report["rows"].items():

@@ -45,7 +45,7 @@ def run(problem, name, dt):
 
 
 def test_every_scheme_declares_what_it_is():
-    assert list(INTEGRATORS) == ["explicit-euler", "heun", "rkc2", "backward-euler", "sdirk2"]
+    assert list(INTEGRATORS) == ["explicit-euler", "heun", "rkc2", "rkc2-split", "backward-euler", "sdirk2"]
     for name, cls in INTEGRATORS.items():
         assert issubclass(cls, Integrator) and cls.name == name and cls.citation
         assert isinstance(cls.order, int) and cls.order >= 1 and isinstance(cls.implicit, bool)

@@ -76,7 +76,7 @@ def test_bad_scenes_name_key_and_line(tmp_path, edit, message):
          r"adhesions\.adhesion\.update: must be one of exact, explicit"),
         (lambda t: t.replace("wavelength = 1200.0, period", "period"), r"networks\.cytoskeleton\.active: must be \{ A ="),
         (lambda t: t.replace('integrator = "rkc2"', 'integrator = "rk4"'),
-         r"time\.integrator: must be one of explicit-euler, heun, rkc2, backward-euler, sdirk2"),
+         r"time\.integrator: must be one of explicit-euler, heun, rkc2, rkc2-split, backward-euler, sdirk2"),
         (lambda t: t.replace("rtol = 4e-4", "initial_layer = -1.0"),
          r"time\.initial_layer: must be a finite number >= 0"),
         (lambda t: t.replace("rtol = 4e-4", "rtol = 4e-4\ninitial_layer = 0.05"),

@@ -190,8 +190,10 @@ class AdaptiveStepper:
         self._vector = None
 
     def limit(self):
-        """The largest Δt the stability of an explicit scheme allows (0.9 of its limit; inf if none)."""
-        return 0.9 * self.integrator.stability_limit(self.rho) if self.capped else math.inf
+        """The largest Δt the stability of an explicit scheme allows (0.9 of its limit; inf if none),
+        and below the bound of a part the scheme takes explicitly (rkc2-split's forcing)."""
+        capped = 0.9 * self.integrator.stability_limit(self.rho) if self.capped else math.inf
+        return min(capped, self.integrator.step_limit())
 
     def initial_dt(self):
         """The first trial Δt (Hairer, Nørsett & Wanner I, Sec. II.4): from the sizes of the

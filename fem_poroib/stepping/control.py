@@ -64,6 +64,9 @@ class StepControl:
                 self.rho = spectral_radius(system)
             check(0.0 < self.rho < math.inf, "dt", "could not estimate the spectral radius the stages need", self.rho)
             integrator.prepare(self.dt, self.rho)
+        limit = integrator.step_limit()
+        check(self.dt <= limit, "dt", f"{integrator.name} takes a part of the system explicitly that limits dt to "
+              f"{limit:.3g} here", self.dt)
         adapts = integrator.uses_spectral_radius or self.auto
         self.adapt_time = float(adapt_every) if adapts else 0.0
         self.adapt_steps = self._steps(self.adapt_time)

@@ -20,8 +20,8 @@ import numpy as np
 
 from ..errors import ParameterError, check, is_integer
 
-__all__ = ["Integrator", "register", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "INTEGRATORS",
-           "get_integrator", "nice_dt"]
+__all__ = ["Integrator", "register", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "PartitionedChebyshev",
+           "INTEGRATORS", "get_integrator", "nice_dt"]
 
 INTEGRATORS = {}  # name -> class, in the order of registration (the command lines list them so)
 
@@ -38,6 +38,8 @@ class Integrator:
     * :meth:`stats`: counters worth reporting (Newton iterations, ...);
     * :meth:`label`: how a log line names the scheme; ``stages``: its stage count where that
       varies (rkc2);
+    * :meth:`step_limit` / :meth:`drop_warm_start`: a bound on Δt from a part the scheme takes
+      explicitly (rkc2-split's forcing), and forgetting the warm start of its estimate;
     * ``error_order`` / :meth:`attempt`: a scheme with an error estimate (used with a tolerance,
       :mod:`fem_poroib.stepping.adaptive`) declares the estimate's order q (it is O(Δt^(q+1))),
       whether it is ``extrapolated`` (the estimate is of a lower-order companion of the solution
@@ -74,6 +76,15 @@ class Integrator:
         computed them (else None).  ``start``: the velocities at the current state, if known (the
         ``end`` of the step before: computed once, used twice)."""
         raise NotImplementedError(f"{self.name} has no error estimate")
+
+    def step_limit(self):
+        """A bound on Δt from a part of the system the scheme takes explicitly without stabilising
+        it (rkc2-split's forcing); math.inf: none beyond :meth:`stability_limit`."""
+        return math.inf
+
+    def drop_warm_start(self):
+        """Forget what warm-starts an estimate (at a checkpoint: a restart has none, so neither has
+        the run that goes on)."""
 
     def converging_slowly(self):
         """True if the last step's nonlinear solves converged slowly (an implicit scheme's signal to
@@ -324,42 +335,199 @@ class RungeKuttaChebyshev(Integrator):
         check(self.stages is not None, "stages", "rkc2 has no stage count yet (Simulation calls prepare)", None)
         system = self.system
         clock = system.clock
-        timers = system.timers
         t_start = clock.t
-        tick = time.perf_counter()
-        states = system.owned_states()
-        Y0 = [x.copy() for x in states]
-        system.begin_step()
-        timers["update"] += time.perf_counter() - tick
+        Y0 = self._begin()
         F0 = [v.copy() for v in (start if start is not None else system.velocities())]
-        tick = time.perf_counter()
-        prev2 = [y.copy() for y in Y0]  # Yⱼ₋₂
-        prev1 = [y0 + (self.mu_t[1] * dt) * f0 for y0, f0 in zip(Y0, F0)]  # Yⱼ₋₁ = Y₁
-        for x, y in zip(states, prev1):
-            x[:] = y
-        system.sync()
-        timers["update"] += time.perf_counter() - tick
+        prev1, prev2 = self._first_stage(dt, Y0, F0)
         for j in range(2, self.stages + 1):
             clock.t = t_start + self.c[j - 1] * dt
             system.stage(self.c[j - 1] * dt)
-            F = system.velocities()
-            tick = time.perf_counter()
-            mu, nu = self.mu[j], self.nu[j]
-            a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
-            for i, x in enumerate(states):
-                new = prev2[i]  # overwritten with Yⱼ
-                new *= nu
-                new += mu * prev1[i]
-                new += a0 * Y0[i]
-                new += b1 * F[i]
-                new += b2 * F0[i]
-                prev2[i], prev1[i] = prev1[i], new
-                x[:] = new
-            system.sync()
-            timers["update"] += time.perf_counter() - tick
+            self._stage(j, dt, Y0, F0, prev1, prev2, system.velocities())
         clock.t = t_start
         system.finish_step(dt)
         return (Y0, F0) if keep else None
+
+    def _begin(self):
+        """Y₀, copies of the owned states at the step's start; the exact parts are told the step begins."""
+        tick = time.perf_counter()
+        Y0 = [x.copy() for x in self.system.owned_states()]
+        self.system.begin_step()
+        self.system.timers["update"] += time.perf_counter() - tick
+        return Y0
+
+    def _first_stage(self, dt, Y0, F0):
+        """Y₁ = Y₀ + μ̃₁ Δt F₀ into the owned states: (Yⱼ₋₁, Yⱼ₋₂) = (Y₁, a copy of Y₀) for the stages after it."""
+        system = self.system
+        tick = time.perf_counter()
+        prev2 = [y.copy() for y in Y0]
+        prev1 = [y0 + (self.mu_t[1] * dt) * f0 for y0, f0 in zip(Y0, F0)]
+        for x, y in zip(system.owned_states(), prev1):
+            x[:] = y
+        system.sync()
+        system.timers["update"] += time.perf_counter() - tick
+        return prev1, prev2
+
+    def _stage(self, j, dt, Y0, F0, prev1, prev2, F):
+        """Yⱼ = (1 − μⱼ − νⱼ) Y₀ + μⱼ Yⱼ₋₁ + νⱼ Yⱼ₋₂ + μ̃ⱼ Δt F + γ̃ⱼ Δt F₀ into the owned states, with F
+        the velocities at Yⱼ₋₁; (prev1, prev2) ← (Yⱼ, Yⱼ₋₁) (the buffer of Yⱼ₋₂ is reused)."""
+        system = self.system
+        tick = time.perf_counter()
+        mu, nu = self.mu[j], self.nu[j]
+        a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
+        for i, x in enumerate(system.owned_states()):
+            new = prev2[i]  # overwritten with Yⱼ
+            new *= nu
+            new += mu * prev1[i]
+            new += a0 * Y0[i]
+            new += b1 * F[i]
+            new += b2 * F0[i]
+            prev2[i], prev1[i] = prev1[i], new
+            x[:] = new
+        system.sync()
+        system.timers["update"] += time.perf_counter() - tick
+
+
+@register
+class PartitionedChebyshev(RungeKuttaChebyshev):
+    """rkc2 for the bodies' own drag, with the fluid's velocity a forcing linear in time over the
+    step: second order; per step two evaluations of the whole system and s − 2 of the forces alone.
+
+    A network's stiffness is its elasticity through its own drag, D(X) = F̃/(ξ w), with rates up
+    to ≈ (2μ_E + λ_E)/(ξ h²); through the fluid the same forces move the points at rates of order
+    E/μ (the delta function and the Stokes solve smooth what the mesh resolves and the grid does
+    not): the radial disk at N = 256 has spectral radii 9.5·10⁴ for D and 0.05 for the rest.
+    The scheme splits every body's velocity as
+
+        V(X, t) = D(X) + g(X, t),   D = F̃/(ζ w) (0 for a body without drag),  g = the rest
+
+    (the interpolated fluid velocity S*u of every force, a background flow) and integrates
+    dY/dt = D(Y) + g₀ + (t − tⁿ) ġ₀ with rkc2's stages, where g₀ = g(Yⁿ, tⁿ) and the slope
+    ġ₀ = (g(Y₁, tⁿ + c₁Δt) − g₀)/(c₁Δt) is taken along rkc2's own first stage Y₁ = Yⁿ + c₁Δt V(Yⁿ)
+    (whose evaluation is of the whole system; the stages after it evaluate the forces alone).
+    The forcing is then wrong by O(Δt²) across the step, which is a local error O(Δt³): second
+    order, as rkc2.  A step costs two fluid solves (at Y₁, and at the end, which the next step
+    reuses) instead of s.
+
+    Error estimate: rkc2's for the model problem, 0.8 (Yⁿ − Yⁿ⁺¹) + 0.4 Δt (V(Yⁿ) + V_model(Yⁿ⁺¹)),
+    and the forcing's own ∫(g − g₀ − τ ġ₀) dτ = Δt (2 − 3c₁)/(6 (1 − c₁)) (g(Yⁿ⁺¹) − g₀ − Δt ġ₀)
+    for a g quadratic in time (ġ₀ is its secant over [0, c₁Δt]), their absolute values added.  Stability: rkc2's stages for the whole ρ (D's,
+    to within g's); for g, whose model is its second-order Taylor polynomial in Δt, Δt ρ_g ≤ 1
+    (half the real interval [−2, 0] of 1 + z + z²/2: the split is not analysed for a g that does not
+    commute with D), ρ_g estimated by power iteration on g alone whenever ρ is (:meth:`step_limit`;
+    a fixed Δt above it is refused).  For systems whose fluid part is stiff (a membrane moving with
+    the fluid: the blebbing and crawling cells) that bound is small; rkc2 is the scheme there.
+    """
+
+    name = "rkc2-split"
+    citation = ("Sommeijer, Shampine & Verwer, J. Comput. Appl. Math. 88 (1998) (RKC2); the slow part as a forcing "
+                "linear in time, as in Abdulle, Grote & Rosilho de Souza, Math. Comp. 91 (2022) (multirate RKC)")
+    margin_forcing = 1.0  # Δt ρ_g ≤ margin_forcing
+
+    def __init__(self, system, stages=None, damping=2.0 / 13.0):
+        super().__init__(system, stages, damping)
+        self.forcing_rho = None  # ρ_g: the spectral radius of the forcing alone
+        self._forcing_rho_at = None  # the ρ it was estimated with (a new ρ: re-estimated)
+        self._forcing_vector = None
+
+    # --- the split -------------------------------------------------------------------------
+    def _split(self):
+        """(V, D) at the current state and clock: one evaluation of the whole system, copied."""
+        V = [v.copy() for v in self.system.velocities()]
+        return V, [d.copy() for d in self.system.drag_velocities(evaluate=False)]
+
+    def _forcing(self):
+        """g = V − D at the current state (for the power iteration)."""
+        V = self.system.velocities()
+        return [v - d for v, d in zip(V, self.system.drag_velocities(evaluate=False))]
+
+    def prepare(self, dt, rho):
+        """rkc2's stages; ρ_g is estimated the first time, and again with a new ρ (the run re-estimated
+        it) where Δt is within a factor of 10 of the bound it sets (below, the bound cannot bind before
+        the next ρ)."""
+        if self.forcing_rho is None or (rho != self._forcing_rho_at and dt > 0.1 * self.step_limit()):
+            self._estimate_forcing_rho()
+            self._forcing_rho_at = rho
+        return super().prepare(dt, rho)
+
+    def _estimate_forcing_rho(self):
+        from .stability import spectral_radius_and_vector
+
+        warm = {} if self._forcing_vector is None else {"start": self._forcing_vector, "iterations": 8,
+                                                         "min_iterations": 3}
+        self.forcing_rho, self._forcing_vector = spectral_radius_and_vector(
+            self.system, velocities=self._forcing, **{"iterations": 60, "min_iterations": 5, "rtol": 1e-2, **warm})
+        check(math.isfinite(self.forcing_rho), "dt", "could not estimate the spectral radius of the fluid's part",
+              self.forcing_rho)
+
+    def step_limit(self):
+        """margin_forcing/ρ_g (ρ_g is estimated by :meth:`prepare`; inf before)."""
+        if not self.forcing_rho:
+            return math.inf
+        return self.margin_forcing / self.forcing_rho
+
+    def stability_limit(self, rho):
+        return min(super().stability_limit(rho), self.step_limit())
+
+    def drop_warm_start(self):
+        self._forcing_vector = None
+
+    def state(self):
+        return {**super().state(), "forcing_rho": math.nan if self.forcing_rho is None else self.forcing_rho,
+                "forcing_rho_at": math.nan if self._forcing_rho_at is None else self._forcing_rho_at}
+
+    def set_state(self, data):
+        super().set_state(data)
+        if "forcing_rho" in data and math.isfinite(float(data["forcing_rho"])):
+            self.forcing_rho = float(data["forcing_rho"])
+            self._forcing_rho_at = float(data["forcing_rho_at"])
+            self._forcing_vector = None
+
+    # --- a step -----------------------------------------------------------------------------
+    def attempt(self, dt, start=None):
+        Y0, V0, g0, slope = self._step(dt, start, keep=True)
+        system = self.system
+        clock = system.clock
+        t_start = clock.t
+        clock.t = t_start + dt
+        V1, D1 = self._split()  # the next step's start: computed once
+        clock.t = t_start
+        c1 = self.mu_t[1]
+        weight = dt * (2.0 - 3.0 * c1) / (6.0 * (1.0 - c1))  # ∫(g − g_model) over the step / its mismatch at the end
+        errors = []
+        for y0, x, v0, v1, d1, a, b in zip(Y0, system.owned_states(), V0, V1, D1, g0, slope):
+            model = d1 + a + dt * b  # the model problem's velocity at the end
+            rkc = 0.8 * (y0 - x) + (0.4 * dt) * (v0 + model)
+            errors.append(np.abs(rkc) + weight * np.abs(v1 - model))
+        return errors, (V1, D1)
+
+    def _step(self, dt, start=None, keep=False):
+        check(self.stages is not None, "stages", "rkc2-split has no stage count yet (Simulation calls prepare)", None)
+        system = self.system
+        clock = system.clock
+        t_start = clock.t
+        Y0 = self._begin()
+        V0, D0 = start if start is not None else self._split()
+        g0 = [v - d for v, d in zip(V0, D0)]
+        prev1, prev2 = self._first_stage(dt, Y0, V0)
+        c1dt = self.mu_t[1] * dt  # μ̃₁ = c₁: Y₁ = Yⁿ + c₁Δt V(Yⁿ) is at tⁿ + c₁Δt
+        slope = None
+        for j in range(2, self.stages + 1):
+            tau = self.c[j - 1] * dt
+            clock.t = t_start + tau
+            system.stage(tau)
+            if slope is None:  # at Y₁ the whole system: g's slope, and F = V(Y₁) exactly (the model's g is g(Y₁))
+                F = system.velocities()
+                D = system.drag_velocities(evaluate=False)
+                slope = [(v - d - a) / c1dt for v, d, a in zip(F, D, g0)]
+            else:  # the forces alone, and the model's forcing at τ (in the drag buffer, rewritten by the next call)
+                F = system.drag_velocities()
+                for d, a, b in zip(F, g0, slope):
+                    d += a
+                    d += tau * b
+            self._stage(j, dt, Y0, V0, prev1, prev2, F)
+        clock.t = t_start
+        system.finish_step(dt)
+        return (Y0, V0, g0, slope) if keep else None
 
 
 def get_integrator(name):

@@ -273,6 +273,7 @@ class Simulation:
         """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank."""
         if self.control.adaptive:  # a restart has no warm start for ρ: neither has the run from here
             self.control.adaptive.drop_warm_start()
+        self.integrator.drop_warm_start()
         return self.checkpoints.write(self, path, **extra)
 
     def restore(self, path, force=False):

@@ -42,18 +42,20 @@ def spectral_radius(system, iterations=200, rtol=1e-4, min_iterations=20):
     return spectral_radius_and_vector(system, iterations=iterations, rtol=rtol, min_iterations=min_iterations)[0]
 
 
-def spectral_radius_and_vector(system, start=None, iterations=200, rtol=1e-4, min_iterations=20):
+def spectral_radius_and_vector(system, start=None, iterations=200, rtol=1e-4, min_iterations=20, velocities=None):
     """:func:`spectral_radius` and the last iterate (one array per body), from :func:`start_vector`
-    or from ``start`` (the vector of an earlier estimate: a warm start needs few iterations)."""
+    or from ``start`` (the vector of an earlier estimate: a warm start needs few iterations).
+    ``velocities``: the map to linearise, a function of the current state returning one array per
+    body (default ``system.velocities``; rkc2-split's forcing is a part of it)."""
     saved = system.copy_state()
     with system.untimed(), np.errstate(over="ignore", invalid="ignore"):  # overflow: lam = inf, refused by callers
-        lam, v = _power_iteration(system, iterations, rtol, min_iterations, start)
+        lam, v = _power_iteration(system, iterations, rtol, min_iterations, start, velocities or system.velocities)
     system.set_state(saved)
     system.sync()
     return lam, v
 
 
-def _power_iteration(system, iterations, rtol, min_iterations, start=None):
+def _power_iteration(system, iterations, rtol, min_iterations, start, velocities):
     comm = system.comm
     bodies = system.bodies
     counted = [bool(b.structure.counts_in_norms) for b in bodies]
@@ -78,14 +80,14 @@ def _power_iteration(system, iterations, rtol, min_iterations, start=None):
         norm_v = np.sqrt(reduce_sum(v))
         eps = 1e-7 * scale
         set_positions(+1.0, eps)
-        Vp = [x.copy() for x in system.velocities()]
+        Vp = [x.copy() for x in velocities()]
         set_positions(-1.0, eps)
-        Jv = [(a - b) / (2 * eps) for a, b in zip(Vp, system.velocities())]
+        Jv = [(a - b) / (2 * eps) for a, b in zip(Vp, velocities())]
         previous = lam
         lam = np.sqrt(reduce_sum(Jv)) / norm_v
         v = Jv
-        if not np.isfinite(lam) or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
-            break
+        if not np.isfinite(lam) or lam == 0.0 or (it >= min_iterations and abs(lam - previous) <= rtol * lam):
+            break  # (lam = 0: the map vanishes on the iterate; there is nothing to iterate)
     return lam, v
 
 
