@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..errors import ParameterError, check, is_integer
+from .combine import chebyshev_stage, chebyshev_stage_forced
 
 __all__ = ["Integrator", "register", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "PartitionedChebyshev",
            "INTEGRATORS", "get_integrator", "nice_dt"]
@@ -367,20 +368,22 @@ class RungeKuttaChebyshev(Integrator):
         system.timers["update"] += time.perf_counter() - tick
         return prev1, prev2
 
-    def _stage(self, j, dt, Y0, F0, prev1, prev2, F):
+    def _stage(self, j, dt, Y0, F0, prev1, prev2, F, forcing=None):
         """Yⱼ = (1 − μⱼ − νⱼ) Y₀ + μⱼ Yⱼ₋₁ + νⱼ Yⱼ₋₂ + μ̃ⱼ Δt F + γ̃ⱼ Δt F₀ into the owned states, with F
-        the velocities at Yⱼ₋₁; (prev1, prev2) ← (Yⱼ, Yⱼ₋₁) (the buffer of Yⱼ₋₂ is reused)."""
+        the velocities at Yⱼ₋₁ (plus g₀ + τ ġ₀ for ``forcing`` = (g₀, ġ₀, τ)); (prev1, prev2) ← (Yⱼ,
+        Yⱼ₋₁) (the buffer of Yⱼ₋₂ is reused)."""
         system = self.system
         tick = time.perf_counter()
         mu, nu = self.mu[j], self.nu[j]
         a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
         for i, x in enumerate(system.owned_states()):
             new = prev2[i]  # overwritten with Yⱼ
-            new *= nu
-            new += mu * prev1[i]
-            new += a0 * Y0[i]
-            new += b1 * F[i]
-            new += b2 * F0[i]
+            if forcing is None:
+                chebyshev_stage(new, new, prev1[i], Y0[i], F[i], F0[i], nu, mu, a0, b1, b2)
+            else:
+                g0, slope, tau = forcing
+                chebyshev_stage_forced(new, new, prev1[i], Y0[i], F[i], g0[i], slope[i], tau, F0[i], nu, mu, a0, b1,
+                                       b2)
             prev2[i], prev1[i] = prev1[i], new
             x[:] = new
         system.sync()
@@ -519,12 +522,9 @@ class PartitionedChebyshev(RungeKuttaChebyshev):
                 F = system.velocities()
                 D = system.drag_velocities(evaluate=False)
                 slope = [(v - d - a) / c1dt for v, d, a in zip(F, D, g0)]
-            else:  # the forces alone, and the model's forcing at τ (in the drag buffer, rewritten by the next call)
-                F = system.drag_velocities()
-                for d, a, b in zip(F, g0, slope):
-                    d += a
-                    d += tau * b
-            self._stage(j, dt, Y0, V0, prev1, prev2, F)
+                self._stage(j, dt, Y0, V0, prev1, prev2, F)
+            else:  # the forces alone, and the model's forcing at τ
+                self._stage(j, dt, Y0, V0, prev1, prev2, system.drag_velocities(), forcing=(g0, slope, tau))
         clock.t = t_start
         system.finish_step(dt)
         return (Y0, V0, g0, slope) if keep else None
