@@ -252,20 +252,24 @@ def run_record(sim, measured_wall_s):
               "measured_wall_s": measured_wall_s, "integrator": sim.integrator.name}
     if sim.control.adaptive is not None:
         record["adaptive"] = sim.control.adaptive.stats()
+    if sim.integrator.stats():
+        record["integrator_stats"] = sim.integrator.stats()
     return record
 
 
 def step_summary(sim):
     """One phrase on how a run stepped: the fixed Δt, or the controller's steps and rejections."""
     stepper = sim.control.adaptive
+    limit = sim.integrator.step_limit()
+    bound = f"; the part {sim.integrator.name} takes explicitly bounds dt to {limit:.3g}" if math.isfinite(limit) else ""
     if stepper is None:
-        return f"dt = {sim.dt:.3g}"
+        return f"dt = {sim.dt:.3g}{bound}"
     s = stepper.stats()
     span = f"dt {s['dt_min']:.3g} to {s['dt_max']:.3g}" if s["accepted"] else "no step accepted"
     return (f"error-controlled (rtol {s['rtol']:.3g}, atol {s['atol']:.3g}): {s['accepted']} steps accepted, "
             f"{s['rejected_accuracy']} rejected for accuracy and {s['rejected_stability']} for stability"
             + (f", {s['rejected_convergence']} for the solver's convergence" if s["rejected_convergence"] else "")
-            + f", {span}")
+            + f", {span}{bound}")
 
 
 def add_integrator_argument(parser):

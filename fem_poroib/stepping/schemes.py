@@ -377,13 +377,15 @@ class RungeKuttaChebyshev(Integrator):
         mu, nu = self.mu[j], self.nu[j]
         a0, b1, b2 = 1.0 - mu - nu, self.mu_t[j] * dt, self.gamma_t[j] * dt
         for i, x in enumerate(system.owned_states()):
-            new = prev2[i]  # overwritten with Yⱼ
+            new = prev2[i]  # overwritten with Yⱼ (our own contiguous array: its flat view is written)
+            flat = new.reshape(-1)
             if forcing is None:
-                chebyshev_stage(new, new, prev1[i], Y0[i], F[i], F0[i], nu, mu, a0, b1, b2)
+                chebyshev_stage(flat, flat, prev1[i].ravel(), Y0[i].ravel(), F[i].ravel(), F0[i].ravel(),
+                                nu, mu, a0, b1, b2)
             else:
                 g0, slope, tau = forcing
-                chebyshev_stage_forced(new, new, prev1[i], Y0[i], F[i], g0[i], slope[i], tau, F0[i], nu, mu, a0, b1,
-                                       b2)
+                chebyshev_stage_forced(flat, flat, prev1[i].ravel(), Y0[i].ravel(), F[i].ravel(), g0[i].ravel(),
+                                       slope[i].ravel(), tau, F0[i].ravel(), nu, mu, a0, b1, b2)
             prev2[i], prev1[i] = prev1[i], new
             x[:] = new
         system.sync()
@@ -473,6 +475,10 @@ class PartitionedChebyshev(RungeKuttaChebyshev):
 
     def drop_warm_start(self):
         self._forcing_vector = None
+
+    def stats(self):
+        """The forcing's spectral radius ρ_g and the bound on Δt it sets (None before the first estimate)."""
+        return {"forcing_rho": self.forcing_rho, "dt_bound": self.step_limit() if self.forcing_rho else None}
 
     def state(self):
         return {**super().state(), "forcing_rho": math.nan if self.forcing_rho is None else self.forcing_rho,
