@@ -156,6 +156,8 @@ class ImmersedSystem:
         for term in self.forces:
             if term.acts_on is not None and id(term.acts_on) not in self._index:
                 raise ParameterError("forces", f"a {type(term).__name__} acts on a structure the system does not have")
+        # the body whose forces each term's compute() returns (None: a mapping {structure: forces})
+        self._target = [self._index[id(t.acts_on)] if t.acts_on is not None else None for t in self.forces]
         d = self.bodies[0].structure.dim
         sizes = [b.structure.n_owned for b in self.bodies]
         self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
@@ -169,7 +171,9 @@ class ImmersedSystem:
         inv = []
         for b in self.bodies:
             w = np.asarray(b.structure.weights, dtype=float)
-            inv.append((1.0 / (b.drag * w))[:, None] if b.drag is not None else None)
+            # repeated along the components: a multiply of equal shapes runs contiguously (a broadcast
+            # (n, 1) one measured 7 times slower)
+            inv.append(np.repeat((1.0 / (b.drag * w))[:, None], d, axis=1) if b.drag is not None else None)
         self._inv_drag_w = inv
         self._points_lost = False  # a point the transfer could not place since the last state check
         self._spreads = [bool(b.structure.spreads) for b in self.bodies]
@@ -178,7 +182,7 @@ class ImmersedSystem:
         self.evaluations = 0
 
     def mobility(self, i):
-        """1/(ζ w) of body ``i``'s points, (n_owned, 1): its velocity per nodal force (None: moves with the fluid)."""
+        """1/(ζ w) of body ``i``'s points, (n_owned, d): its velocity per nodal force (None: moves with the fluid)."""
         return self._inv_drag_w[i]
 
     def body(self, name):
@@ -190,14 +194,19 @@ class ImmersedSystem:
     # --- forces and velocities --------------------------------------------------------------
     def body_forces(self):
         """The total nodal force F̃ on every body (a list of arrays, views into one buffer)."""
-        self._F[:] = 0.0
-        for term in self.forces:
+        written = [False] * len(self.bodies)  # a body's first force is copied in, the next ones added
+        for term, i in zip(self.forces, self._target):
             result = term.compute()
-            if isinstance(result, dict):
-                for struct, F in result.items():
-                    self.force[self._index[id(struct)]] += F
-            else:
-                self.force[self._index[id(term.acts_on)]] += result
+            parts = [(self._index[id(s)], F) for s, F in result.items()] if i is None else [(i, result)]
+            for j, F in parts:
+                if written[j]:
+                    self.force[j] += F
+                else:
+                    self.force[j][:] = F
+                    written[j] = True
+        for j, done in enumerate(written):
+            if not done:
+                self.force[j][:] = 0.0
         return self.force
 
     def forces_on(self, structure):
