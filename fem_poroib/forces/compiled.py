@@ -28,7 +28,7 @@ from ufl.corealg.traversal import traverse_unique_terminals
 
 from .. import compat
 
-__all__ = ["NotPointwise", "PointwiseMaterial"]
+__all__ = ["NotPointwise", "PointwiseMaterial", "deformation_2d", "scatter_2d", "deformation_3d", "scatter_3d"]
 
 
 class NotPointwise(ValueError):
@@ -186,6 +186,62 @@ class PointwiseMaterial:
 _call = compat.tabulate_intrinsic()
 
 
+# The gather of A = I + ∇q and the scatter of −|K| P ∇φ_a, per cell, shared with the floor loop of
+# benchmarks/force_floor.py (which evaluates a hand-written P between them).  Written out per dimension:
+# one loop over d, the nodes and the components measured 1.4 times slower in 2-D; the scatter reads the
+# cell's nodes and gradients again (handing them over from the gather, across the kernel call, measured
+# 8% slower).
+
+@numba.njit(inline="always")
+def deformation_2d(q, cells, grads, c, A):
+    """A = I + ∇q of cell ``c`` of a 2-D P1 network, row-major into the 4 entries of ``A``."""
+    n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
+    g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
+        grads[c, 2, 0], grads[c, 2, 1]
+    A[0] = 1.0 + q[n0] * g00 + q[n1] * g10 + q[n2] * g20
+    A[1] = q[n0] * g01 + q[n1] * g11 + q[n2] * g21
+    A[2] = q[n0 + 1] * g00 + q[n1 + 1] * g10 + q[n2 + 1] * g20
+    A[3] = 1.0 + q[n0 + 1] * g01 + q[n1 + 1] * g11 + q[n2 + 1] * g21
+
+
+@numba.njit(inline="always")
+def scatter_2d(out, cells, grads, c, p):
+    """out −= p ∇φ_a at the 3 nodes of cell ``c``: p = |K| P, 4 values row-major."""
+    n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
+    g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
+        grads[c, 2, 0], grads[c, 2, 1]
+    p00, p01, p10, p11 = p
+    out[n0] -= p00 * g00 + p01 * g01
+    out[n0 + 1] -= p10 * g00 + p11 * g01
+    out[n1] -= p00 * g10 + p01 * g11
+    out[n1 + 1] -= p10 * g10 + p11 * g11
+    out[n2] -= p00 * g20 + p01 * g21
+    out[n2 + 1] -= p10 * g20 + p11 * g21
+
+
+@numba.njit(inline="always")
+def deformation_3d(q, cells, grads, c, A):
+    """A = I + ∇q of cell ``c`` of a 3-D P1 network, row-major into the 9 entries of ``A``."""
+    n0, n1, n2, n3 = cells[c, 0] * 3, cells[c, 1] * 3, cells[c, 2] * 3, cells[c, 3] * 3
+    for i in range(3):
+        q0, q1, q2, q3 = q[n0 + i], q[n1 + i], q[n2 + i], q[n3 + i]
+        for j in range(3):
+            A[3 * i + j] = (1.0 if i == j else 0.0) + q0 * grads[c, 0, j] + q1 * grads[c, 1, j] \
+                + q2 * grads[c, 2, j] + q3 * grads[c, 3, j]
+
+
+@numba.njit(inline="always")
+def scatter_3d(out, cells, grads, c, p):
+    """out −= p ∇φ_a at the 4 nodes of cell ``c``: p = |K| P, 9 values row-major."""
+    p0, p1, p2, p3, p4, p5, p6, p7, p8 = p
+    for a in range(4):
+        n = cells[c, a] * 3
+        ga0, ga1, ga2 = grads[c, a, 0], grads[c, a, 1], grads[c, a, 2]
+        out[n] -= p0 * ga0 + p1 * ga1 + p2 * ga2
+        out[n + 1] -= p3 * ga0 + p4 * ga1 + p5 * ga2
+        out[n + 2] -= p6 * ga0 + p7 * ga1 + p8 * ga2
+
+
 @numba.njit(cache=True)
 def _forces_2d(out, q, cells, grads, volume, kernel, constants):
     A = np.zeros(4)
@@ -194,23 +250,11 @@ def _forces_2d(out, q, cells, grads, volume, kernel, constants):
     eli = np.zeros(2, np.int32)
     perm = np.zeros(2, np.uint8)
     for c in range(cells.shape[0]):
-        n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
-        g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
-            grads[c, 2, 0], grads[c, 2, 1]
-        A[0] = 1.0 + q[n0] * g00 + q[n1] * g10 + q[n2] * g20
-        A[1] = q[n0] * g01 + q[n1] * g11 + q[n2] * g21
-        A[2] = q[n0 + 1] * g00 + q[n1 + 1] * g10 + q[n2 + 1] * g20
-        A[3] = 1.0 + q[n0 + 1] * g01 + q[n1 + 1] * g11 + q[n2 + 1] * g21
+        deformation_2d(q, cells, grads, c, A)
         P[:] = 0.0
         _call(kernel, P, A, constants, coords, eli, perm)
         v = volume[c]
-        p00, p01, p10, p11 = v * P[0], v * P[1], v * P[2], v * P[3]
-        out[n0] -= p00 * g00 + p01 * g01
-        out[n0 + 1] -= p10 * g00 + p11 * g01
-        out[n1] -= p00 * g10 + p01 * g11
-        out[n1 + 1] -= p10 * g10 + p11 * g11
-        out[n2] -= p00 * g20 + p01 * g21
-        out[n2 + 1] -= p10 * g20 + p11 * g21
+        scatter_2d(out, cells, grads, c, (v * P[0], v * P[1], v * P[2], v * P[3]))
 
 
 @numba.njit(cache=True)
@@ -221,23 +265,12 @@ def _forces_3d(out, q, cells, grads, volume, kernel, constants):
     eli = np.zeros(2, np.int32)
     perm = np.zeros(2, np.uint8)
     for c in range(cells.shape[0]):
-        n0, n1, n2, n3 = cells[c, 0] * 3, cells[c, 1] * 3, cells[c, 2] * 3, cells[c, 3] * 3
-        for i in range(3):
-            q0, q1, q2, q3 = q[n0 + i], q[n1 + i], q[n2 + i], q[n3 + i]
-            for j in range(3):
-                A[3 * i + j] = (1.0 if i == j else 0.0) + q0 * grads[c, 0, j] + q1 * grads[c, 1, j] \
-                    + q2 * grads[c, 2, j] + q3 * grads[c, 3, j]
+        deformation_3d(q, cells, grads, c, A)
         P[:] = 0.0
         _call(kernel, P, A, constants, coords, eli, perm)
         v = volume[c]
-        p0, p1, p2, p3, p4, p5, p6, p7, p8 = v * P[0], v * P[1], v * P[2], v * P[3], v * P[4], v * P[5], \
-            v * P[6], v * P[7], v * P[8]
-        for a in range(4):
-            n = cells[c, a] * 3
-            ga0, ga1, ga2 = grads[c, a, 0], grads[c, a, 1], grads[c, a, 2]
-            out[n] -= p0 * ga0 + p1 * ga1 + p2 * ga2
-            out[n + 1] -= p3 * ga0 + p4 * ga1 + p5 * ga2
-            out[n + 2] -= p6 * ga0 + p7 * ga1 + p8 * ga2
+        scatter_3d(out, cells, grads, c, (v * P[0], v * P[1], v * P[2], v * P[3], v * P[4], v * P[5], v * P[6],
+                                          v * P[7], v * P[8]))
 
 
 _FORCE_LOOPS = {2: _forces_2d, 3: _forces_3d}
