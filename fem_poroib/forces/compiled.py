@@ -70,6 +70,28 @@ def _foreign_terminals(expr, allowed):
     return sorted(found)
 
 
+class _ConstantValues:
+    """The current values of a kernel's ``fem.Constant`` list, packed into the one float64 array FFCx takes.
+
+    dolfinx's ``Constant.value`` is a view of the constant's own storage (its setter copies into it):
+    the views are taken once, and :meth:`pack` copies them into the packed array (a version whose
+    ``value`` were a copy would have them read anew at every call).
+    """
+
+    def __init__(self, constants):
+        self._constants = list(constants)
+        self._views = [np.ravel(c.value) for c in self._constants]
+        self._live = all(np.shares_memory(v, c.value) for v, c in zip(self._views, self._constants))
+        self._packed = np.zeros(max(sum(v.size for v in self._views), 1))  # a kernel without constants gets one 0
+
+    def pack(self):
+        """The packed values, as they are now (the same array every call)."""
+        if self._constants:
+            views = self._views if self._live else [np.ravel(c.value) for c in self._constants]
+            np.concatenate(views, out=self._packed)
+        return self._packed
+
+
 class PointwiseMaterial:
     """P(A) (and C(A) on first use) of a density ``W(A)``, compiled by FFCx; forces and Hessian by cells.
 
@@ -102,32 +124,26 @@ class PointwiseMaterial:
             lost = _vanishing_constants(expr, names or {})
             if lost:
                 raise NotPointwise(f"the parameter(s) {', '.join(lost)} of W vanish from {name}")
-        self._constants = list(ufl.algorithms.analysis.extract_constants(self._P))
+        self._P_values = _ConstantValues(ufl.algorithms.analysis.extract_constants(self._P))
+        self._force_loop = _FORCE_LOOPS[d]
         self._P_expression, self._P_kernel = compat.expression_kernel(self._P, d)
         self._C_kernel = None
         self.grads, self.volume = _reference_gradients(network.s_local, self.cells, d)
         self._n_dofs = network.n_local * d
-        self._q = network.q
+        self._q = network.q.x.array  # owned + ghost entries: a view of the Function's storage, kept current
         self._csr = None
         self._shared = None
         self._scratch = None  # the loop's values for another matrix than the shared one
 
-    @staticmethod
-    def _pack(constants):
-        if not constants:
-            return np.zeros(1)
-        return np.concatenate([np.ravel(c.value) for c in constants]).astype(np.float64)
-
     def add_forces(self, out):
         """Add F̃ = −∂E/∂q of the owned cells to ``out`` (the local dof array, owned + ghost entries)."""
-        q = self._q_array()
-        cell_forces = _FORCE_LOOPS[self.dim]
-        cell_forces(out, q, self.cells, self.grads, self.volume, self._P_kernel, self._pack(self._constants))
+        self._force_loop(out, self._q, self.cells, self.grads, self.volume, self._P_kernel,
+                         self._P_values.pack())
 
     # --- the Hessian --------------------------------------------------------------------------
     def _hessian_kernel(self):
         if self._C_kernel is None:
-            self._C_constants = list(ufl.algorithms.analysis.extract_constants(self._C))
+            self._C_values = _ConstantValues(ufl.algorithms.analysis.extract_constants(self._C))
             self._C_expression, self._C_kernel = compat.expression_kernel(self._C, self.dim)
         return self._C_kernel
 
@@ -169,16 +185,13 @@ class PointwiseMaterial:
                 self._scratch = np.zeros_like(values)
             values = self._scratch
         values[:] = 0.0
-        _HESSIAN_LOOPS[self.dim](values, positions, self._q_array(), self.cells, self.grads, self.volume, kernel,
-                                 self._pack(self._C_constants))
+        _HESSIAN_LOOPS[self.dim](values, positions, self._q, self.cells, self.grads, self.volume, kernel,
+                                 self._C_values.pack())
         if A is not self._shared:
             A.zeroEntries()
             A.setValuesLocalCSR(indptr, indices, values, addv=PETSc.InsertMode.ADD_VALUES)
         A.assemble()
         return A
-
-    def _q_array(self):
-        return self._q.x.array  # owned + ghost entries, as current as the network keeps them
 
 
 # --- the compiled loops ------------------------------------------------------------------------
