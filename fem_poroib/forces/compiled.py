@@ -28,7 +28,7 @@ from ufl.corealg.traversal import traverse_unique_terminals
 
 from .. import compat
 
-__all__ = ["NotPointwise", "PointwiseMaterial"]
+__all__ = ["NotPointwise", "PointwiseMaterial", "deformation_2d", "scatter_2d", "deformation_3d", "scatter_3d"]
 
 
 class NotPointwise(ValueError):
@@ -70,6 +70,28 @@ def _foreign_terminals(expr, allowed):
     return sorted(found)
 
 
+class _ConstantValues:
+    """The current values of a kernel's ``fem.Constant`` list, packed into the one float64 array FFCx takes.
+
+    dolfinx's ``Constant.value`` is a view of the constant's own storage (its setter copies into it):
+    the views are taken once, and :meth:`pack` copies them into the packed array (a version whose
+    ``value`` were a copy would have them read anew at every call).
+    """
+
+    def __init__(self, constants):
+        self._constants = list(constants)
+        self._views = [np.ravel(c.value) for c in self._constants]
+        self._live = all(np.shares_memory(v, c.value) for v, c in zip(self._views, self._constants))
+        self._packed = np.zeros(max(sum(v.size for v in self._views), 1))  # a kernel without constants gets one 0
+
+    def pack(self):
+        """The packed values, as they are now (the same array every call)."""
+        if self._constants:
+            views = self._views if self._live else [np.ravel(c.value) for c in self._constants]
+            np.concatenate(views, out=self._packed)
+        return self._packed
+
+
 class PointwiseMaterial:
     """P(A) (and C(A) on first use) of a density ``W(A)``, compiled by FFCx; forces and Hessian by cells.
 
@@ -102,32 +124,26 @@ class PointwiseMaterial:
             lost = _vanishing_constants(expr, names or {})
             if lost:
                 raise NotPointwise(f"the parameter(s) {', '.join(lost)} of W vanish from {name}")
-        self._constants = list(ufl.algorithms.analysis.extract_constants(self._P))
+        self._P_values = _ConstantValues(ufl.algorithms.analysis.extract_constants(self._P))
+        self._force_loop = _FORCE_LOOPS[d]
         self._P_expression, self._P_kernel = compat.expression_kernel(self._P, d)
         self._C_kernel = None
         self.grads, self.volume = _reference_gradients(network.s_local, self.cells, d)
         self._n_dofs = network.n_local * d
-        self._q = network.q
+        self._q = network.q.x.array  # owned + ghost entries: a view of the Function's storage, kept current
         self._csr = None
         self._shared = None
         self._scratch = None  # the loop's values for another matrix than the shared one
 
-    @staticmethod
-    def _pack(constants):
-        if not constants:
-            return np.zeros(1)
-        return np.concatenate([np.ravel(c.value) for c in constants]).astype(np.float64)
-
     def add_forces(self, out):
         """Add F̃ = −∂E/∂q of the owned cells to ``out`` (the local dof array, owned + ghost entries)."""
-        q = self._q_array()
-        cell_forces = _FORCE_LOOPS[self.dim]
-        cell_forces(out, q, self.cells, self.grads, self.volume, self._P_kernel, self._pack(self._constants))
+        self._force_loop(out, self._q, self.cells, self.grads, self.volume, self._P_kernel,
+                         self._P_values.pack())
 
     # --- the Hessian --------------------------------------------------------------------------
     def _hessian_kernel(self):
         if self._C_kernel is None:
-            self._C_constants = list(ufl.algorithms.analysis.extract_constants(self._C))
+            self._C_values = _ConstantValues(ufl.algorithms.analysis.extract_constants(self._C))
             self._C_expression, self._C_kernel = compat.expression_kernel(self._C, self.dim)
         return self._C_kernel
 
@@ -169,21 +185,74 @@ class PointwiseMaterial:
                 self._scratch = np.zeros_like(values)
             values = self._scratch
         values[:] = 0.0
-        _HESSIAN_LOOPS[self.dim](values, positions, self._q_array(), self.cells, self.grads, self.volume, kernel,
-                                 self._pack(self._C_constants))
+        _HESSIAN_LOOPS[self.dim](values, positions, self._q, self.cells, self.grads, self.volume, kernel,
+                                 self._C_values.pack())
         if A is not self._shared:
             A.zeroEntries()
             A.setValuesLocalCSR(indptr, indices, values, addv=PETSc.InsertMode.ADD_VALUES)
         A.assemble()
         return A
 
-    def _q_array(self):
-        return self._q.x.array  # owned + ghost entries, as current as the network keeps them
-
 
 # --- the compiled loops ------------------------------------------------------------------------
 
 _call = compat.tabulate_intrinsic()
+
+
+# The gather of A = I + ∇q and the scatter of −|K| P ∇φ_a, per cell, shared with the floor loop of
+# benchmarks/force_floor.py (which evaluates a hand-written P between them).  Written out per dimension:
+# one loop over d, the nodes and the components measured 1.4 times slower in 2-D; the scatter reads the
+# cell's nodes and gradients again (handing them over from the gather, across the kernel call, measured
+# 8% slower).
+
+@numba.njit(inline="always")
+def deformation_2d(q, cells, grads, c, A):
+    """A = I + ∇q of cell ``c`` of a 2-D P1 network, row-major into the 4 entries of ``A``."""
+    n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
+    g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
+        grads[c, 2, 0], grads[c, 2, 1]
+    A[0] = 1.0 + q[n0] * g00 + q[n1] * g10 + q[n2] * g20
+    A[1] = q[n0] * g01 + q[n1] * g11 + q[n2] * g21
+    A[2] = q[n0 + 1] * g00 + q[n1 + 1] * g10 + q[n2 + 1] * g20
+    A[3] = 1.0 + q[n0 + 1] * g01 + q[n1 + 1] * g11 + q[n2 + 1] * g21
+
+
+@numba.njit(inline="always")
+def scatter_2d(out, cells, grads, c, p):
+    """out −= p ∇φ_a at the 3 nodes of cell ``c``: p = |K| P, 4 values row-major."""
+    n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
+    g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
+        grads[c, 2, 0], grads[c, 2, 1]
+    p00, p01, p10, p11 = p
+    out[n0] -= p00 * g00 + p01 * g01
+    out[n0 + 1] -= p10 * g00 + p11 * g01
+    out[n1] -= p00 * g10 + p01 * g11
+    out[n1 + 1] -= p10 * g10 + p11 * g11
+    out[n2] -= p00 * g20 + p01 * g21
+    out[n2 + 1] -= p10 * g20 + p11 * g21
+
+
+@numba.njit(inline="always")
+def deformation_3d(q, cells, grads, c, A):
+    """A = I + ∇q of cell ``c`` of a 3-D P1 network, row-major into the 9 entries of ``A``."""
+    n0, n1, n2, n3 = cells[c, 0] * 3, cells[c, 1] * 3, cells[c, 2] * 3, cells[c, 3] * 3
+    for i in range(3):
+        q0, q1, q2, q3 = q[n0 + i], q[n1 + i], q[n2 + i], q[n3 + i]
+        for j in range(3):
+            A[3 * i + j] = (1.0 if i == j else 0.0) + q0 * grads[c, 0, j] + q1 * grads[c, 1, j] \
+                + q2 * grads[c, 2, j] + q3 * grads[c, 3, j]
+
+
+@numba.njit(inline="always")
+def scatter_3d(out, cells, grads, c, p):
+    """out −= p ∇φ_a at the 4 nodes of cell ``c``: p = |K| P, 9 values row-major."""
+    p0, p1, p2, p3, p4, p5, p6, p7, p8 = p
+    for a in range(4):
+        n = cells[c, a] * 3
+        ga0, ga1, ga2 = grads[c, a, 0], grads[c, a, 1], grads[c, a, 2]
+        out[n] -= p0 * ga0 + p1 * ga1 + p2 * ga2
+        out[n + 1] -= p3 * ga0 + p4 * ga1 + p5 * ga2
+        out[n + 2] -= p6 * ga0 + p7 * ga1 + p8 * ga2
 
 
 @numba.njit(cache=True)
@@ -194,23 +263,11 @@ def _forces_2d(out, q, cells, grads, volume, kernel, constants):
     eli = np.zeros(2, np.int32)
     perm = np.zeros(2, np.uint8)
     for c in range(cells.shape[0]):
-        n0, n1, n2 = cells[c, 0] * 2, cells[c, 1] * 2, cells[c, 2] * 2
-        g00, g01, g10, g11, g20, g21 = grads[c, 0, 0], grads[c, 0, 1], grads[c, 1, 0], grads[c, 1, 1], \
-            grads[c, 2, 0], grads[c, 2, 1]
-        A[0] = 1.0 + q[n0] * g00 + q[n1] * g10 + q[n2] * g20
-        A[1] = q[n0] * g01 + q[n1] * g11 + q[n2] * g21
-        A[2] = q[n0 + 1] * g00 + q[n1 + 1] * g10 + q[n2 + 1] * g20
-        A[3] = 1.0 + q[n0 + 1] * g01 + q[n1 + 1] * g11 + q[n2 + 1] * g21
+        deformation_2d(q, cells, grads, c, A)
         P[:] = 0.0
         _call(kernel, P, A, constants, coords, eli, perm)
         v = volume[c]
-        p00, p01, p10, p11 = v * P[0], v * P[1], v * P[2], v * P[3]
-        out[n0] -= p00 * g00 + p01 * g01
-        out[n0 + 1] -= p10 * g00 + p11 * g01
-        out[n1] -= p00 * g10 + p01 * g11
-        out[n1 + 1] -= p10 * g10 + p11 * g11
-        out[n2] -= p00 * g20 + p01 * g21
-        out[n2 + 1] -= p10 * g20 + p11 * g21
+        scatter_2d(out, cells, grads, c, (v * P[0], v * P[1], v * P[2], v * P[3]))
 
 
 @numba.njit(cache=True)
@@ -221,23 +278,12 @@ def _forces_3d(out, q, cells, grads, volume, kernel, constants):
     eli = np.zeros(2, np.int32)
     perm = np.zeros(2, np.uint8)
     for c in range(cells.shape[0]):
-        n0, n1, n2, n3 = cells[c, 0] * 3, cells[c, 1] * 3, cells[c, 2] * 3, cells[c, 3] * 3
-        for i in range(3):
-            q0, q1, q2, q3 = q[n0 + i], q[n1 + i], q[n2 + i], q[n3 + i]
-            for j in range(3):
-                A[3 * i + j] = (1.0 if i == j else 0.0) + q0 * grads[c, 0, j] + q1 * grads[c, 1, j] \
-                    + q2 * grads[c, 2, j] + q3 * grads[c, 3, j]
+        deformation_3d(q, cells, grads, c, A)
         P[:] = 0.0
         _call(kernel, P, A, constants, coords, eli, perm)
         v = volume[c]
-        p0, p1, p2, p3, p4, p5, p6, p7, p8 = v * P[0], v * P[1], v * P[2], v * P[3], v * P[4], v * P[5], \
-            v * P[6], v * P[7], v * P[8]
-        for a in range(4):
-            n = cells[c, a] * 3
-            ga0, ga1, ga2 = grads[c, a, 0], grads[c, a, 1], grads[c, a, 2]
-            out[n] -= p0 * ga0 + p1 * ga1 + p2 * ga2
-            out[n + 1] -= p3 * ga0 + p4 * ga1 + p5 * ga2
-            out[n + 2] -= p6 * ga0 + p7 * ga1 + p8 * ga2
+        scatter_3d(out, cells, grads, c, (v * P[0], v * P[1], v * P[2], v * P[3], v * P[4], v * P[5], v * P[6],
+                                          v * P[7], v * P[8]))
 
 
 _FORCE_LOOPS = {2: _forces_2d, 3: _forces_3d}
