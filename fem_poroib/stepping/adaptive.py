@@ -177,11 +177,12 @@ class AdaptiveStepper:
     def estimate_rho(self, full=False):
         from .stability import spectral_radius_and_vector
 
+        linearised = self.integrator.stiff_velocities
         if full or self._vector is None:
-            self.rho, self._vector = spectral_radius_and_vector(self.system)
+            self.rho, self._vector = spectral_radius_and_vector(self.system, velocities=linearised)
         else:  # a few iterations from the last eigenvector (collective)
             self.rho, self._vector = spectral_radius_and_vector(self.system, start=self._vector, iterations=8,
-                                                                min_iterations=3, rtol=1e-2)
+                                                                min_iterations=3, rtol=1e-2, velocities=linearised)
         check(0.0 < self.rho < math.inf, "dt", "could not estimate the spectral radius of the system", self.rho)
         self.since_rho = 0
 

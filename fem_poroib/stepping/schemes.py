@@ -41,6 +41,7 @@ class Integrator:
       varies (rkc2);
     * :meth:`step_limit` / :meth:`drop_warm_start`: a bound on Δt from a part the scheme takes
       explicitly (rkc2-split's forcing), and forgetting the warm start of its estimate;
+      :meth:`stiff_velocities`: the part whose spectral radius an error-controlled run estimates;
     * ``error_order`` / :meth:`attempt`: a scheme with an error estimate (used with a tolerance,
       :mod:`fem_poroib.stepping.adaptive`) declares the estimate's order q (it is O(Δt^(q+1))),
       whether it is ``extrapolated`` (the estimate is of a lower-order companion of the solution
@@ -82,6 +83,11 @@ class Integrator:
         """A bound on Δt from a part of the system the scheme takes explicitly without stabilising
         it (rkc2-split's forcing); math.inf: none beyond :meth:`stability_limit`."""
         return math.inf
+
+    def stiff_velocities(self):
+        """The part of the velocities whose spectral radius the error-controlled run estimates for the
+        scheme (its stages, its limit): all of them, unless a scheme takes a part apart (rkc2-split)."""
+        return self.system.velocities()
 
     def drop_warm_start(self):
         """Forget what warm-starts an estimate (at a checkpoint: a restart has none, so neither has
@@ -439,6 +445,10 @@ class PartitionedChebyshev(RungeKuttaChebyshev):
         """(V, D) at the current state and clock: one evaluation of the whole system, copied."""
         V = [v.copy() for v in self.system.velocities()]
         return V, [d.copy() for d in self.system.drag_velocities(evaluate=False)]
+
+    def stiff_velocities(self):
+        """D alone: the stages see nothing else (the forces alone, no fluid solve)."""
+        return self.system.drag_velocities()
 
     def _forcing(self):
         """g = V − D at the current state (for the power iteration)."""
