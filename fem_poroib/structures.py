@@ -113,7 +113,8 @@ class Network:
         self.dA_local = self._nodal_areas()  # owned and ghost nodes
         self.dA = self.dA_local[: self.n_owned]
         self.reference_volume = self.comm.allreduce(float(self.dA.sum()), op=MPI.SUM)
-        self._ref_det = signed_volumes(self.s_local, self.cells)
+        self._inv_ref_det = 1.0 / signed_volumes(self.s_local, self.cells)
+        self._X_local = np.empty_like(self.s_local)  # the positions min_jacobian gathers from
         self.global_ids_local = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)[node_of_dof]
         self.global_ids = self.global_ids_local[: self.n_owned]
 
@@ -216,7 +217,8 @@ class Network:
 
     def min_jacobian(self):
         """Smallest J = det A over the cells (collective: the global minimum); NaN if any rank has a NaN."""
-        j = _min_det_ratio(self.s_local, self.q_local, self.cells, self._ref_det)
+        np.add(self.s_local, self.q_local, out=self._X_local)
+        j = _min_det_ratio(self._X_local, self.cells, self._inv_ref_det)
         if self.comm.size > 1:  # MPI's MIN may drop a NaN: reduce -inf for it, then map it back
             j = self.comm.allreduce(-np.inf if j != j else j, op=MPI.MIN)
             j = np.nan if j == -np.inf else j
@@ -289,35 +291,33 @@ class Network:
 
 
 @numba.njit(cache=True)
-def _min_det_ratio(s, q, cells, ref_det):
-    """min over cells of det(A) = det(current edges) / det(reference edges), P1 simplices, 2-D or 3-D."""
+def _min_det_ratio(X, cells, inv_ref_det):
+    """min over cells of det(A) = det(current edges) / det(reference edges), P1 simplices, 2-D or 3-D,
+    from the positions X; NaN if any is NaN or infinite (a running sum of j·0 carries it: a minimum
+    would drop a NaN)."""
     jmin = np.inf
-    d = s.shape[1]
+    nan = 0.0
     e = np.empty((3, 3))
-    for c in range(cells.shape[0]):
-        i0 = cells[c, 0]
-        if d == 2:
-            i1 = cells[c, 1]
-            i2 = cells[c, 2]
-            ax = s[i1, 0] + q[i1, 0] - s[i0, 0] - q[i0, 0]
-            ay = s[i1, 1] + q[i1, 1] - s[i0, 1] - q[i0, 1]
-            bx = s[i2, 0] + q[i2, 0] - s[i0, 0] - q[i0, 0]
-            by = s[i2, 1] + q[i2, 1] - s[i0, 1] - q[i0, 1]
-            det = ax * by - ay * bx
-        else:
+    if X.shape[1] == 2:
+        for c in range(cells.shape[0]):
+            i0, i1, i2 = cells[c, 0], cells[c, 1], cells[c, 2]
+            x0, y0 = X[i0, 0], X[i0, 1]
+            j = ((X[i1, 0] - x0) * (X[i2, 1] - y0) - (X[i1, 1] - y0) * (X[i2, 0] - x0)) * inv_ref_det[c]
+            nan += j * 0.0
+            jmin = min(jmin, j)
+    else:
+        for c in range(cells.shape[0]):
+            i0 = cells[c, 0]
             for k in range(3):
                 ik = cells[c, k + 1]
                 for m in range(3):
-                    e[k, m] = s[ik, m] + q[ik, m] - s[i0, m] - q[i0, m]
-            det = (e[0, 0] * (e[1, 1] * e[2, 2] - e[1, 2] * e[2, 1])
-                   - e[0, 1] * (e[1, 0] * e[2, 2] - e[1, 2] * e[2, 0])
-                   + e[0, 2] * (e[1, 0] * e[2, 1] - e[1, 1] * e[2, 0]))
-        j = det / ref_det[c]
-        if not (j == j):
-            return np.nan
-        if j < jmin:
-            jmin = j
-    return jmin
+                    e[k, m] = X[ik, m] - X[i0, m]
+            j = (e[0, 0] * (e[1, 1] * e[2, 2] - e[1, 2] * e[2, 1])
+                 - e[0, 1] * (e[1, 0] * e[2, 2] - e[1, 2] * e[2, 0])
+                 + e[0, 2] * (e[1, 0] * e[2, 1] - e[1, 1] * e[2, 0])) * inv_ref_det[c]
+            nan += j * 0.0
+            jmin = min(jmin, j)
+    return np.nan if nan != nan else jmin
 
 
 class Curve:
