@@ -20,9 +20,10 @@ import numpy as np
 
 from ..errors import ParameterError, check, is_integer
 from .combine import chebyshev_stage, chebyshev_stage_forced
+from .stability import spectral_radius, spectral_radius_and_vector
 
 __all__ = ["Integrator", "register", "FractionalStepEuler", "Heun", "RungeKuttaChebyshev", "PartitionedChebyshev",
-           "INTEGRATORS", "get_integrator", "nice_dt"]
+           "INTEGRATORS", "get_integrator", "nice_dt", "stable_dt"]
 
 INTEGRATORS = {}  # name -> class, in the order of registration (the command lines list them so)
 
@@ -465,8 +466,6 @@ class PartitionedChebyshev(RungeKuttaChebyshev):
         return super().prepare(dt, rho)
 
     def _estimate_forcing_rho(self):
-        from .stability import spectral_radius_and_vector
-
         warm = {} if self._forcing_vector is None else {"start": self._forcing_vector, "iterations": 8,
                                                          "min_iterations": 3}
         self.forcing_rho, self._forcing_vector = spectral_radius_and_vector(
@@ -567,3 +566,9 @@ def nice_dt(dt_max):
         if m * 10.0**k <= dt_max * (1 + 1e-12):
             return m * 10.0**k
     return 10.0**k  # 1·10^k <= dt_max by the choice of k
+
+
+def stable_dt(system, integrator="explicit-euler"):
+    """The largest stable Δt of ``integrator`` (a registered name or an object) at the current state."""
+    scheme = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
+    return scheme.stability_limit(spectral_radius(system))

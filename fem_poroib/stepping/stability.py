@@ -19,9 +19,8 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import compat
-from .schemes import get_integrator
 
-__all__ = ["start_vector", "spectral_radius", "spectral_radius_and_vector", "elastic_spectral_radius", "stable_dt"]
+__all__ = ["start_vector", "spectral_radius", "spectral_radius_and_vector", "elastic_spectral_radius"]
 
 
 def start_vector(s):
@@ -122,9 +121,3 @@ def elastic_spectral_radius(network, force, drag, iterations=500, rtol=1e-5):
             break
     A.destroy()
     return lam
-
-
-def stable_dt(system, integrator="explicit-euler"):
-    """The largest stable Δt of ``integrator`` (a registered name or an object) at the current state."""
-    scheme = get_integrator(integrator)(system) if isinstance(integrator, str) else integrator
-    return scheme.stability_limit(spectral_radius(system))
