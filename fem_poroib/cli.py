@@ -261,7 +261,8 @@ def step_summary(sim):
     """One phrase on how a run stepped: the fixed Δt, or the controller's steps and rejections."""
     stepper = sim.control.adaptive
     limit = sim.integrator.step_limit()
-    bound = f"; the part {sim.integrator.name} takes explicitly bounds dt to {limit:.3g}" if math.isfinite(limit) else ""
+    bound = f"; the part {sim.integrator.name} takes explicitly bounds dt to {limit:.3g}" \
+        if math.isfinite(limit) else ""
     if stepper is None:
         return f"dt = {sim.dt:.3g}{bound}"
     s = stepper.stats()

@@ -19,5 +19,5 @@ from .simulation import Simulation
 from .stability import elastic_spectral_radius, spectral_radius, start_vector
 
 __all__ = ["INTEGRATORS", "Integrator", "register", "get_integrator", "nice_dt", "FractionalStepEuler", "Heun",
-           "RungeKuttaChebyshev", "PartitionedChebyshev", "BackwardEuler", "SDIRK2", "NetworkNewton", "NewtonFailure", "COUPLINGS",
-           "Simulation", "spectral_radius", "elastic_spectral_radius", "stable_dt", "start_vector"]
+           "RungeKuttaChebyshev", "PartitionedChebyshev", "BackwardEuler", "SDIRK2", "NetworkNewton", "NewtonFailure",
+           "COUPLINGS", "Simulation", "spectral_radius", "elastic_spectral_radius", "stable_dt", "start_vector"]

@@ -422,12 +422,16 @@ class PartitionedChebyshev(RungeKuttaChebyshev):
 
     Error estimate: rkc2's for the model problem, 0.8 (Yⁿ − Yⁿ⁺¹) + 0.4 Δt (V(Yⁿ) + V_model(Yⁿ⁺¹)),
     and the forcing's own ∫(g − g₀ − τ ġ₀) dτ = Δt (2 − 3c₁)/(6 (1 − c₁)) (g(Yⁿ⁺¹) − g₀ − Δt ġ₀)
-    for a g quadratic in time (ġ₀ is its secant over [0, c₁Δt]), their absolute values added.  Stability: rkc2's stages for the whole ρ (D's,
-    to within g's); for g, whose model is its second-order Taylor polynomial in Δt, Δt ρ_g ≤ 1
-    (half the real interval [−2, 0] of 1 + z + z²/2: the split is not analysed for a g that does not
-    commute with D), ρ_g estimated by power iteration on g alone whenever ρ is (:meth:`step_limit`;
-    a fixed Δt above it is refused).  For systems whose fluid part is stiff (a membrane moving with
-    the fluid: the blebbing and crawling cells) that bound is small; rkc2 is the scheme there.
+    for a g quadratic in time (ġ₀ is its secant over [0, c₁Δt]), their absolute values added.
+
+    Stability: the stages cover D's spectral radius (:meth:`stiff_velocities`, which an
+    error-controlled run estimates; a fixed-step run's ρ is the whole system's, which is D's to
+    within g's).  For g, whose model is its second-order Taylor polynomial in Δt, Δt ρ_g ≤ 1 (half
+    the real interval [−2, 0] of 1 + z + z²/2: the split is not analysed for a g that does not
+    commute with D), ρ_g estimated by power iteration on g alone (:meth:`prepare`,
+    :meth:`step_limit`; a fixed Δt above the bound is refused).  For systems whose fluid part is
+    stiff (a membrane moving with the fluid: the blebbing and crawling cells) that bound is small;
+    rkc2 is the scheme there.
     """
 
     name = "rkc2-split"
