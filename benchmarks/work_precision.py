@@ -133,6 +133,7 @@ def plot(report, path):
     fig, ax = plt.subplots(1, 2 if k else 1, figsize=(11 if k else 6.5, 4.5), squeeze=False)
     ax = ax[0]
     markers = dict(zip(report["rows"], "osD^v<>ph*XPd8H"))
+    grids = sorted({r["N"] for rows in report["rows"].values() for r in rows})
     for name, rows in report["rows"].items():
         for N in sorted({r["N"] for r in rows}):
             pts = sorted((r["wall_s"], r["L2"]) for r in rows if r["N"] == N)
@@ -140,7 +141,8 @@ def plot(report, path):
                          color=plt.cm.viridis(math.log2(N / 32) / 3), label=f"{name}" if N == 32 else None)
     ax[0].axhline(TARGET, color="gray", lw=0.6, ls=":")
     ax[0].set(xlabel="wall time of the stepping loop (s)", ylabel="L2 error at t = 0.1 / q_max",
-              title="work against precision (colour: N = 32 ... 256; dashed: error-controlled)")
+              title=f"work against precision, N = {', '.join(str(N) for N in grids)}\n"
+                    "(colour: N; dashed: error-controlled)")
     ax[0].legend(fontsize=7)
     if not k:  # the kernels are compared at N = 64 only when the plan runs it
         fig.tight_layout()
