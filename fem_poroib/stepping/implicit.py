@@ -121,6 +121,17 @@ class NetworkNewton:
         self._shift, self._stale = shift, False
         self.stats["factorizations"] += 1
 
+    def _linear_solve(self, what):
+        """dq ← (the kept matrix)⁻¹ r; a PETSc error (a zero pivot: the Jacobian of a nearly inverted
+        state) or an unconverged KSP is a :class:`NewtonFailure` naming the solve (``what``)."""
+        try:
+            self.ksp.solve(self._r, self._dq)
+        except PETSc.Error as exc:
+            raise NewtonFailure(f"the linear solve {what} failed (PETSc error {exc.ierr})") from None
+        if self.ksp.getConvergedReason() < 0:
+            raise NewtonFailure(f"the linear solve {what} did not converge "
+                                f"(KSP reason {self.ksp.getConvergedReason()})")
+
     def filtered(self, error, a_dt):
         """(ξw/(aΔt) + d²E/dq²)⁻¹ ξw/(aΔt) e for an error estimate e of the owned nodes, (n_owned, d)
         (collective): the estimate seen through the stage's own linearisation, (I − aΔt J)⁻¹ e, which
@@ -134,14 +145,7 @@ class NetworkNewton:
             self._refactor(shift)
         e = np.asarray(error, dtype=float)
         self._r.array[:] = self._drag_w * shift * e.reshape(-1)
-        try:
-            self.ksp.solve(self._r, self._dq)
-        except PETSc.Error as exc:  # e.g. a zero pivot of a refactorised, nearly inverted state
-            raise NewtonFailure(f"the linear solve filtering the error estimate failed (PETSc error {exc.ierr})") \
-                from None
-        if self.ksp.getConvergedReason() < 0:
-            raise NewtonFailure(f"the linear solve filtering the error estimate did not converge "
-                                f"(KSP reason {self.ksp.getConvergedReason()})")
+        self._linear_solve("filtering the error estimate")
         self.seconds += time.perf_counter() - tick
         return self._dq.array.reshape(e.shape).copy()
 
@@ -179,13 +183,7 @@ class NetworkNewton:
             if self._stale:
                 self._refactor(shift)
             self._r.array[:] = r
-            try:
-                self.ksp.solve(self._r, self._dq)
-            except PETSc.Error as exc:  # e.g. a zero pivot: the Jacobian of an inverted state
-                raise NewtonFailure(f"the linear solve of Newton's method failed (PETSc error {exc.ierr})") from None
-            if self.ksp.getConvergedReason() < 0:
-                raise NewtonFailure(f"the linear solve of Newton's method did not converge "
-                                    f"(KSP reason {self.ksp.getConvergedReason()})")
+            self._linear_solve("of Newton's method")
             q -= self._dq.array
             self.stats["iterations"] += 1
             self.last_iterations += 1
