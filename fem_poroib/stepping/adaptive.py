@@ -37,6 +37,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import check, is_real
+from .stability import spectral_radius_and_vector
 
 __all__ = ["ErrorNorm", "PIController", "AdaptiveStepper", "default_atol"]
 
@@ -175,8 +176,6 @@ class AdaptiveStepper:
 
     # --- ρ: the stability limit of an explicit scheme, rkc2's stages --------------------------
     def estimate_rho(self, full=False):
-        from .stability import spectral_radius_and_vector
-
         linearised = self.integrator.stiff_velocities
         if full or self._vector is None:
             self.rho, self._vector = spectral_radius_and_vector(self.system, velocities=linearised)
