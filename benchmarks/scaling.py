@@ -1,4 +1,4 @@
-"""Whole immersed-boundary steps on a replicated and on a slab-distributed grid: scaling, phases, memory.
+"""Whole immersed-boundary steps on a replicated and on a distributed grid (slabs, pencils): scaling, phases, memory.
 
 The problem is the 3-D radial test (a neo-Hookean ball of radius 0.3, expanded 1e-4, relaxing
 by drag through the periodic Stokes fluid of the unit cube), stepped with forward Euler at a fixed
@@ -53,7 +53,7 @@ from mpi4py import MPI  # noqa: E402
 from fem_poroib import radial  # noqa: E402
 from fem_poroib.cli import ArgumentParser, run_main  # noqa: E402
 from fem_poroib.errors import check  # noqa: E402
-from fem_poroib.fluid import GRID_LAYOUTS, FluidCoupling  # noqa: E402
+from fem_poroib.fluid import DISTRIBUTED, GRID_LAYOUTS, FluidCoupling  # noqa: E402
 from fem_poroib.forces import FORCE_PATHS, elastic_force  # noqa: E402
 from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
 from fem_poroib.reference import RadialProblem  # noqa: E402
@@ -95,7 +95,7 @@ def run_case(args):
     before_grid = peak_mb()
     fluid = FluidCoupling.build(N, mu=radial.MU_FLUID, dim=3, comm=comm, layout=args.grid)
     system = PoroelasticSystem(net, [force], xi=problem.xi, fluid=fluid)
-    exchange = fluid.transfer.timers if fluid.layout == "distributed" else None  # the slab transfer's routing time
+    exchange = fluid.transfer.timers if fluid.layout in DISTRIBUTED else None  # the block transfer's routing time
     per_step = {p: [] for p in PHASES + ("step",)}
     for i in range(args.warmup + args.steps):
         before = dict(system.timers, exchange=exchange["exchange"] if exchange else 0.0)
@@ -114,10 +114,14 @@ def run_case(args):
     medians = {p: comm.allreduce(statistics.median(v), op=MPI.MAX) for p, v in per_step.items()}
     slab = fluid.local_slice
     share = 3 * np.prod([s.stop - s.start for s in slab]) * 8 / 2**20  # one vector field on this rank's part
-    ghost = 3 * (fluid.transfer.ghost if args.grid == "distributed" else 0) * N * N * 8 / 2**20
+    ghost = 0.0  # the ghost planes of the padded block, beyond the block itself
+    if fluid.layout in DISTRIBUTED:
+        padded = np.prod(fluid.transfer.padded_shape[1:])
+        ghost = 3 * (padded - np.prod([s.stop - s.start for s in slab])) * 8 / 2**20
     rows = comm.gather({"rank": comm.rank, "peak_mb": max(peak_mb(), total_peak), "peak_since_grid_mb": peak_mb(),
                         "before_grid_mb": before_grid, "peak_was_reset": reset,
-                        "x_planes": slab[0].stop - slab[0].start, "vector_field_mb": share, "ghost_mb": ghost}, root=0)
+                        "x_planes": slab[0].stop - slab[0].start, "block": [s.stop - s.start for s in slab],
+                        "vector_field_mb": share, "ghost_mb": ghost}, root=0)
     if comm.rank != 0:
         return None
     return {"N": N, "grid": args.grid, "force_path": args.force_path, "ranks": comm.size, "nodes": net.n_global,
@@ -209,7 +213,8 @@ def main(argv=None):
     parser.add_argument("--mesh-h", dest="mesh_h", type=float, default=None,
                         help="network edge length (default 1/N)")
     parser.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--grids", nargs="+", choices=GRID_LAYOUTS, default=list(GRID_LAYOUTS))
+    parser.add_argument("--grids", nargs="+", choices=GRID_LAYOUTS, default=["replicated", "distributed"],
+                        help="the layouts compared (pencils: x–y pencils; on 1 or 2 ranks they are the slabs)")
     parser.add_argument("--grid", choices=GRID_LAYOUTS, default="distributed", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=10, help="timed steps per case")
     parser.add_argument("--force-path", dest="force_path", choices=FORCE_PATHS, default="compiled",

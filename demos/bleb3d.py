@@ -29,7 +29,7 @@ import numpy as np
 from mpi4py import MPI
 
 from fem_poroib.cli import (ArgumentParser, add_output_arguments, add_scene_arguments, check_outputs, final_time,
-                            paraview_output, printer, quiet_logging, run_main, run_record, save_summary,
+                            paraview_output, peak_memory_mb, printer, quiet_logging, run_main, run_record, save_summary,
                             scene_changes, scene_simulation, step_summary, within)
 from fem_poroib.errors import check
 from fem_poroib.scene import build, load_scene
@@ -60,7 +60,8 @@ EXPANSION = 0.9   # the expansion time: when the height first reaches this fract
 #   each triangle's tetrahedron from the centre less the sphere's sector over its solid angle, R³ Ω / 3;
 # * the **pressures**: inside the bleb (at c + a (R_c + height/2), or just inside the cortex before the
 #   bleb has grown a grid spacing) and at the cell's far side (c − a R_c/2), each less the pressure
-#   outside (the box's corner), by trilinear interpolation of the grid's pressure;
+#   outside (the box's corner), by trilinear interpolation of the grid's pressure
+#   (`FluidCoupling.probe`, on any layout of the grid);
 # * the **cell's volume** (its change is a leak: a numerical artefact, not a bleb).
 
 
@@ -99,20 +100,6 @@ def bleb_shape(X, triangles, center, axis, radius):
     return height, 2 * radius * math.sin(theta), volume
 
 
-def trilinear(p, L, points):
-    """The periodic grid field ``p`` (N³ nodes at i L/N) at ``points`` (m, 3), trilinearly."""
-    N = p.shape[0]
-    g = np.asarray(points) / (L / N)
-    i0 = np.floor(g).astype(int)
-    w = g - i0
-    out = np.zeros(len(g))
-    for corner in np.ndindex(2, 2, 2):
-        idx = tuple((i0[:, k] + corner[k]) % N for k in range(3))
-        weight = np.prod([w[:, k] if corner[k] else 1 - w[:, k] for k in range(3)], axis=0)
-        out += weight * p[idx]
-    return out
-
-
 def cap_of(scene):
     """The cap's axis: the cortex's ablated cap or the membrane–cortex links' cut."""
     (cortex,) = [s for s in scene.surfaces if s.name == "cortex"]
@@ -127,8 +114,6 @@ class Recorder:
     def __init__(self, built):
         self.built = built
         system = built.system
-        check(system.fluid.layout == "replicated", "fluid.layout",
-              "the 3-D bleb demo reads the pressure on the whole grid: use the replicated grid", system.fluid.layout)
         self.membrane, self.cortex = built.structures["membrane"], built.structures["cortex"]
         self.center = self.cortex.center_ref
         s = self.cortex.comm.bcast(self.cortex.gather(self.cortex.s))
@@ -144,18 +129,21 @@ class Recorder:
         X = self.membrane.gather(self.membrane.X)
         Xc = self.cortex.gather(self.cortex.X)
         volume = self.membrane.enclosed_volume()
+        height = None
+        if self.membrane.comm.rank == 0:
+            height = float(np.max((X - self.center) @ self.axis) - self.radius)
+        height = self.membrane.comm.bcast(height)
+        dx = self.L / self.N
+        inside = self.center + self.axis * (self.radius + (height / 2 if height > dx else -dx))
+        far = self.center - self.axis * self.radius / 2
+        corner = np.full(3, 0.0)
+        p_bleb, p_far, p_out = self.built.system.fluid.probe(p, np.array([inside, far, corner]))  # collective
         if self.membrane.comm.rank != 0:
             return u, p
         r = Xc - self.center
         away = r @ self.axis < np.cos(min(2 * self.half_angle, math.pi / 2)) * np.linalg.norm(r, axis=1)
         center, radius = fit_sphere(Xc[away])  # the cortex now, outside twice the cap's angle
-        height = float(np.max((X - self.center) @ self.axis) - self.radius)
         above, width, bleb = bleb_shape(X, self.triangles, center, self.axis, radius)
-        dx = self.L / self.N
-        inside = self.center + self.axis * (self.radius + (height / 2 if height > dx else -dx))
-        far = self.center - self.axis * self.radius / 2
-        corner = np.full(3, 0.0)
-        p_bleb, p_far, p_out = trilinear(p, self.L, np.array([inside, far, corner]))
         self.rows.append({"t": float(t), "height_um": height, "height_over_cortex_um": above, "base_width_um": width,
                           "bleb_volume_um3": bleb, "cortex_radius_now_um": radius,
                           "p_bleb": float(p_bleb - p_out), "p_far": float(p_far - p_out), "volume_um3": volume})
@@ -290,10 +278,12 @@ def main(argv=None):
             if output:
                 output.write(sim.t, (u, p))
     wall = time.perf_counter() - wall0
+    memory = peak_memory_mb(comm)  # collective
     if comm.rank != 0:
         return 0
     summary = {"model": args.model, "init": args.init, "quick": args.quick, **recorder.summary(),
                "wall_s": wall, "scene": str(SCENES[args.model, args.init].name),
+               "layout": built.system.fluid.layout, "peak_rss_mb_per_rank": memory,
                **{k: v for k, v in run_record(sim, wall).items() if k != "wall_s"}, "ms_per_step": sim.ms_per_step()}
     say(f"done: {sim.step_count} steps in {wall:.1f} s ({step_summary(sim)})")
     say(f"bleb height {summary['height_um']:.3g} µm, base width {summary['base_width_um']:.3g} µm, volume "

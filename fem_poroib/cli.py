@@ -313,6 +313,18 @@ def run_record(sim, measured_wall_s):
     return record
 
 
+def peak_memory_mb(comm):
+    """Every rank's resident high-water mark in MB (Linux's VmHWM; elsewhere ru_maxrss), on every rank (collective)."""
+    try:
+        with open("/proc/self/status") as fh:
+            mine = int(fh.read().split("VmHWM:")[1].split()[0]) / 1024.0
+    except (OSError, IndexError, ValueError):
+        import resource
+
+        mine = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return comm.allgather(mine)
+
+
 def step_summary(sim):
     """One phrase on how a run stepped: the fixed Δt, or the controller's steps and rejections."""
     stepper = sim.control.adaptive
@@ -372,7 +384,8 @@ def add_grid_argument(parser):
 
     parser.add_argument("--grid", choices=("auto",) + GRID_LAYOUTS, default="auto",
                         help="where the fluid grid lives under MPI: every rank holds all of it (replicated) or one "
-                             "x-slab (distributed: mpi4py-fft, for grids too large for one rank); auto (default): "
+                             "x-slab (distributed: mpi4py-fft, for grids too large for one rank) or one x-y pencil (pencils, 3-D: for "
+                             "more ranks than N); auto (default): "
                              "distributed for 3-D grids above 128^3 on several ranks, where it was measured faster")
 
 

@@ -57,7 +57,7 @@ from mpi4py import MPI
 
 from . import meshes
 from .errors import ParameterError, check, is_integer, is_real
-from .fluid import GRID_LAYOUTS, KERNELS, FluidCoupling
+from .fluid import DISTRIBUTED, GRID_LAYOUTS, KERNELS, FluidCoupling
 from .forces import ELASTICITY_MODELS, ActiveContraction, Adhesions, CurveTension, Links, elastic_force
 from .forces.membranes import SurfaceForce, get_surface_material, surface_tension
 from .forces.adhesion import FRAMES, UPDATES
@@ -142,7 +142,8 @@ class FluidSpec:
     kernel: str = key("regularized delta function of spreading and interpolation", "",
                       "one of " + ", ".join(KERNELS), "peskin4")
     layout: str = key("where the grid lives under MPI: on every rank (replicated), one x-slab per rank "
-                      "(distributed), or chosen by size (auto)", "", "one of auto, " + ", ".join(GRID_LAYOUTS), "auto")
+                      "(distributed), one x–y pencil per rank (pencils, 3-D: for more ranks than N), or chosen by "
+                      "size (auto)", "", "one of auto, " + ", ".join(GRID_LAYOUTS), "auto")
     shear_speed: float = key("peak speed U₀ of a background shear flow u = U₀ sin(2πy/L) x̂, driven by the "
                              "steady body force f = μU₀(2π/L)² sin(2πy/L) x̂ (0: the fluid is at rest; a "
                              "negative speed reverses the flow)", "µm/s", "a finite number", 0.0)
@@ -160,6 +161,8 @@ class FluidSpec:
         check(is_real(self.shear_speed), "fluid.shear_speed", "must be a finite number (0: no background flow)",
               self.shear_speed)
         check(is_integer(self.dim) and self.dim in (2, 3), "fluid.dim", "must be 2 or 3", self.dim)
+        check(self.layout != "pencils" or self.dim == 3, "fluid.layout",
+              "pencils cut a 3-D grid along x and y; a 2-D grid is cut in x-slabs (distributed)", self.layout)
 
 
 @dataclass(frozen=True)
@@ -667,7 +670,7 @@ def memory_estimate(scene, ranks=1):
     """Bytes a run of ``scene`` needs on one machine running ``ranks`` of its ranks, by part.
 
     grid: 16 doubles per node of the N² grid on each rank that holds it (all, unless the layout is
-    distributed); curves: 400 bytes per point on each rank; networks and surfaces: 4 kB per mesh node
+    distributed or pencils); curves: 400 bytes per point on each rank; networks and surfaces: 4 kB per mesh node
     (2/√3 per h² of a disk's area, SURFACE_NODES_PER_H2 per h² of a surface's, BALL_NODES_PER_H3 per h³
     of a ball's volume), shared by the ranks; 2-D links paired "nearest": 48 bytes per pair of points
     searched, on each rank (3-D: a k-d tree, linear in the points); and 300 MB per rank for the
@@ -675,7 +678,7 @@ def memory_estimate(scene, ranks=1):
     """
     parts = {"libraries": ranks * _RANK_BYTES}
     if scene.fluid is not None:
-        holders = 1 if scene.fluid.layout == "distributed" else ranks
+        holders = 1 if scene.fluid.layout in DISTRIBUTED else ranks
         parts["grid"] = holders * scene.fluid.N ** scene.fluid.dim * _GRID_NODE_BYTES
     parts["curves"] = ranks * sum(_points(scene, c.name) for c in scene.curves) * _CURVE_POINT_BYTES
     parts["networks"] = sum(n.estimated_nodes() for n in scene.networks) * _NETWORK_NODE_BYTES

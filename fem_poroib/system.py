@@ -23,7 +23,8 @@ have a drag); each force term is evaluated only if listed.
 Under MPI each rank spreads its owned network nodes (curves only from rank 0) and interpolates
 at its owned nodes and at every curve point, so each rank's copy of a curve moves identically.
 The grid is replicated (the ranks' grids are summed) or, with ``fluid.FluidCoupling.build(...,
-layout="distributed")``, cut into x-slabs (points travel to the rank whose slab they touch).
+layout="distributed")``, cut into x-slabs, or with ``"pencils"`` into x–y pencils (points travel to
+the rank whose block they touch).
 
 Some parts of a scene are not bodies of the fluid: the adhesion points of the crawling cell
 (eqs. 64–67) sit on the substrate and are updated exactly, given the network's motion over the

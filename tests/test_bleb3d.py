@@ -55,14 +55,17 @@ def test_solid_angles_cover_the_sphere_and_the_sphere_fit_is_exact():
 
 
 def test_the_pressure_is_read_trilinearly_and_periodically():
+    from fem_poroib.fluid import FluidCoupling
+
     N, L = 8, 4.0
+    fluid = FluidCoupling.build(N, mu=1.0, L=L, dim=3, layout="replicated")
     g = np.arange(N) * L / N
     x, y, z = np.meshgrid(g, g, g, indexing="ij")
     p = 1.0 + 2 * x - 0.5 * y + 0.25 * z
     pts = np.array([[0.3, 1.1, 2.7], [1.9, 0.2, 0.8]])
-    assert np.allclose(bleb3d.trilinear(p, L, pts), 1.0 + 2 * pts[:, 0] - 0.5 * pts[:, 1] + 0.25 * pts[:, 2])
+    assert np.allclose(fluid.probe(p, pts), 1.0 + 2 * pts[:, 0] - 0.5 * pts[:, 1] + 0.25 * pts[:, 2])
     wave = np.sin(2 * np.pi * x / L)
-    assert bleb3d.trilinear(wave, L, np.array([[L - 1e-12, 0.0, 0.0]]))[0] == pytest.approx(0.0, abs=1e-9)
+    assert fluid.probe(wave, np.array([[L - 1e-12, 0.0, 0.0]]))[0] == pytest.approx(0.0, abs=1e-9)
 
 
 @pytest.mark.parametrize("model", ["viscous", "poroelastic"])
@@ -89,6 +92,22 @@ def test_the_quick_forms_run_alike_on_one_and_two_ranks(tmp_path, model, init):
     assert one["height_um"] > 0.05 and one["bleb_volume_um3"] > 0 and abs(one["volume_change"]) < 1e-3
     assert {"model", "init", "height_um", "base_width_um", "bleb_volume_um3", "expansion_time_s", "volume_change",
             "wall_s"} <= set(one)
+    if (model, init) != ("viscous", "ablation"):
+        return
+    # past one machine: the grid in x–y pencils on 4 ranks (a 2 x 2 grid of ranks), its fluid files too
+    r = launch([ROOT / "demos" / "bleb3d.py", "--model", model, "--init", init, "--quick", "--t-end", "0.1",
+                "--sample", "0.02", "--out", tmp_path / "4", "--set", "fluid.layout=pencils", "--output",
+                tmp_path / "pencils"], nproc=4, oversubscribe=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    four = json.loads((tmp_path / "4" / f"bleb3d_{model}_{init}_quick.json").read_text())
+    for key in ("height_um", "base_width_um", "bleb_volume_um3", "p_bleb_final", "p_far_final", "volume_change"):
+        assert four[key] == pytest.approx(one[key], rel=1e-8, abs=1e-10), key
+    for key in ("height_um", "bleb_volume_um3", "p_bleb"):
+        assert np.allclose(four["history"][key], one["history"][key], rtol=1e-8, atol=1e-10)
+    pencils = load_run(tmp_path / "pencils")
+    assert len(list((tmp_path / "pencils").glob("fluid_0005_p*.vti"))) == 4
+    for name, whole in run.fluid(5).items():
+        assert np.allclose(pencils.fluid(5)[name], whole, rtol=0, atol=1e-10 * np.abs(whole).max()), name
 
 
 def test_bad_plot_inputs_are_one_line(tmp_path):

@@ -1,4 +1,5 @@
-"""The slab-distributed grid (mpi4py-fft) gives the replicated grid's results: solver, transfer, whole runs, output, restart."""
+"""The distributed grid (mpi4py-fft; x-slabs, and x–y pencils in 3-D) gives the replicated grid's results: solver,
+transfer, whole runs, output, restart."""
 
 import json
 import os
@@ -24,11 +25,12 @@ ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.skipif(not available(), reason="needs mpi4py-fft (python3-mpi4py-fft)")
 
 
-@pytest.mark.parametrize("nproc", [1, 2])
+@pytest.mark.parametrize("nproc", [1, 2, 4])
 def test_distributed_matches_replicated(nproc):
+    """Slabs and pencils; on 4 ranks the pencils are a 2 x 2 grid of ranks (the check asserts it)."""
     if nproc > 1 and shutil.which("mpirun") is None:
         pytest.skip("needs mpirun")
-    r = launch([ROOT / "tests" / "distributed_check.py"], nproc=nproc, timeout=300)
+    r = launch([ROOT / "tests" / "distributed_check.py"], nproc=nproc, timeout=300, oversubscribe=nproc > 2)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "worst relative difference stokes" in r.stdout
 
@@ -41,22 +43,25 @@ def needs_mpirun():
 RADIAL = ROOT / "demos" / "radial_relaxation.py"
 
 
-@pytest.mark.parametrize("dim, N, t_end", [(2, 32, "0.005"), (3, 16, "0.02")])
-def test_distributed_run_matches_the_serial_replicated_run(tmp_path, dim, N, t_end):
-    """The whole immersed system on slabs under mpirun -n 2 = the serial replicated run to 1e-10, fluid output too."""
+@pytest.mark.parametrize("dim, N, t_end, layout, nproc", [(2, 32, "0.005", "distributed", 2),
+                                                         (3, 16, "0.02", "distributed", 2),
+                                                         (3, 16, "0.02", "pencils", 4)])
+def test_distributed_run_matches_the_serial_replicated_run(tmp_path, dim, N, t_end, layout, nproc):
+    """The whole immersed system on slabs under mpirun -n 2 (pencils: -n 4, a 2 x 2 grid of ranks) = the serial
+    replicated run to 1e-10, fluid output too."""
     needs_mpirun()
     args = ["--dim", str(dim), "--N", str(N), "--t-end", t_end]
     serial = launch([RADIAL, *args, "--save", str(tmp_path / "a.npz"), "--output", str(tmp_path / "a")])
     assert serial.returncode == 0, serial.stderr
-    slabs = launch([RADIAL, *args, "--grid", "distributed", "--save", str(tmp_path / "b.npz"),
-                    "--output", str(tmp_path / "b")], nproc=2)
+    slabs = launch([RADIAL, *args, "--grid", layout, "--save", str(tmp_path / "b.npz"),
+                    "--output", str(tmp_path / "b")], nproc=nproc, oversubscribe=nproc > 2)
     assert slabs.returncode == 0, slabs.stderr
-    assert "distributed grid, 2 rank(s)" in slabs.stdout
+    assert f"{layout} grid, {nproc} rank(s)" in slabs.stdout
     a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
     assert int(a["steps"]) == int(b["steps"]) > 5
     assert np.abs(a["q"] - b["q"]).max() <= 1e-10 * np.abs(a["q"]).max()  # measured 6e-14 (3-D)
     last = sorted((tmp_path / "b").glob("fluid_*.pvti"))[-1]
-    assert len(list((tmp_path / "b").glob(last.stem + "_p*.vti"))) == 2  # one piece per rank
+    assert len(list((tmp_path / "b").glob(last.stem + "_p*.vti"))) == nproc  # one piece per rank
     whole, pieces = read_vti(tmp_path / "a" / (last.stem + ".vti")), read_vti(last)
     for name in ("velocity", "pressure"):
         assert pieces[name].shape == whole[name].shape
@@ -96,8 +101,11 @@ def test_slabs_thinner_than_the_ghost_layer_are_refused():
     needs_mpirun()
     r = launch([RADIAL, "--dim", "3", "--N", "16", "--grid", "distributed", "--t-end", "0.001"], nproc=6,
                oversubscribe=True)  # 16 planes on 6 ranks: two slabs of 2
-    assert r.returncode == 2 and "N: every rank's slab must be at least 3 x-planes thick" in r.stderr, r.stderr
+    assert r.returncode == 2 and "N: every rank's block must be at least 3 planes thick" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+    r = launch([RADIAL, "--dim", "3", "--N", "16", "--grid", "pencils", "--t-end", "0.001"], nproc=6,
+               oversubscribe=True)  # pencils go past the slabs' limit: a 3 x 2 grid of ranks, blocks of 5 or 6 by 8
+    assert r.returncode == 0 and "pencils grid, 6 rank(s)" in r.stdout, r.stderr[-3000:]
 
 
 def test_benchmark_checks_the_exact_solution(tmp_path):

@@ -60,14 +60,15 @@ def test_paraview_opens_a_2d_run_and_renders_it(tmp_path):
     assert drawn(png)
 
 
-def test_paraview_opens_a_3d_run_with_its_grid_in_pieces_and_renders_it(tmp_path):
+@pytest.mark.parametrize("layout, nproc", [("distributed", 2), ("pencils", 4)])
+def test_paraview_opens_a_3d_run_with_its_grid_in_pieces_and_renders_it(tmp_path, layout, nproc):
     r = launch([ROOT / "demos" / "radial_relaxation.py", "--dim", 3, "--N", 16, "--t-end", 0.02, "--output",
-                tmp_path / "ball", "--grid", "distributed"], nproc=2)
+                tmp_path / "ball", "--grid", layout], nproc=nproc, oversubscribe=nproc > 2)
     assert r.returncode == 0, r.stderr[-3000:]
     r = pvbatch(tmp_path / "ball", "--field", "speed")
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     assert readers(r.stdout) == [("fluid.pvd", "PVDReader"), ("fluid_0000.pvti", "XMLPartitionedImageDataReader"),
                                  ("network.pvd", "PVDReader"), ("network_0000.vtu", "XMLUnstructuredGridReader"),
                                  ("network.xdmf", "Xdmf3ReaderS")]
-    assert "4096 points" in r.stdout  # the whole 16^3 grid from its two pieces
+    assert "4096 points" in r.stdout  # the whole 16^3 grid from its pieces (slabs, or 2 x 2 pencils)
     assert drawn(tmp_path / "ball" / "paraview.png")

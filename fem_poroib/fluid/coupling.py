@@ -10,14 +10,16 @@ from dataclasses import dataclass
 from mpi4py import MPI
 
 from ..errors import check
-from .distributed import DistributedStokes, SlabTransfer, available
+from .distributed import BlockTransfer, DistributedStokes, available
 from .stokes import PeriodicGrid, StokesFFT
 from .transfer import Transfer
 
-__all__ = ["FluidCoupling", "GRID_LAYOUTS", "choose_layout"]
+__all__ = ["FluidCoupling", "GRID_LAYOUTS", "DISTRIBUTED", "choose_layout"]
 
 
-GRID_LAYOUTS = ("replicated", "distributed")  # what a FluidCoupling is; "auto" chooses between them (below)
+GRID_LAYOUTS = ("replicated", "distributed", "pencils")  # what a FluidCoupling is; "auto" chooses (below)
+# the distributed layouts and how each cuts the grid (fem_poroib.fluid.distributed): x-slabs, x–y pencils (3-D)
+DISTRIBUTED = {"distributed": "slabs", "pencils": "pencils"}
 # "auto": the distributed grid for 3-D grids of more than 128³ points on more than one rank, where it was
 # measured faster (benchmarks/scaling.py on 2 ranks: 162³ 648 against 801 ms per step, 256³ 1192 against
 # 1498; at 128³ they tie, 308 against 315, and on one rank the replicated one is faster at 128³)
@@ -43,8 +45,9 @@ class FluidCoupling:
     """The Eulerian half of the system: a periodic grid, a Stokes solver and a delta-kernel transfer.
 
     ``layout`` says where the grid lives: ``"replicated"`` (every rank holds all of it; the ranks'
-    spread grids are summed) or ``"distributed"`` (each rank holds one x-slab:
-    :mod:`fem_poroib.fluid.distributed`); ``build(layout="auto")``, the default, takes the replicated
+    spread grids are summed), ``"distributed"`` (each rank holds one x-slab:
+    :mod:`fem_poroib.fluid.distributed`) or ``"pencils"`` (3-D: each rank holds one x–y pencil, the
+    z-axis whole, so that more ranks than N can share a grid); ``build(layout="auto")``, the default, takes the replicated
     grid except for 3-D grids above 128³ points on several ranks, where the distributed one was
     measured faster.  Eulerian fields (``body_force``,
     ``ImmersedSystem.u_grid``, the pressure) are then this rank's part: ``local_slice`` says which.
@@ -61,16 +64,16 @@ class FluidCoupling:
         check(layout in ("auto",) + GRID_LAYOUTS, "grid", f"must be one of auto, {', '.join(GRID_LAYOUTS)}", layout)
         grid = PeriodicGrid(N=N, dim=dim, L=L)
         layout = choose_layout(layout, N, dim, comm, fft)
-        if layout == "distributed":
+        if layout in DISTRIBUTED:
             check(fft == "auto", "fft", "the distributed grid transforms with mpi4py-fft; leave the FFT at auto", fft)
-            stokes = DistributedStokes(grid, mu, comm or MPI.COMM_WORLD)
-            return cls(grid, stokes, SlabTransfer(grid, stokes, kernel), layout=layout)
+            stokes = DistributedStokes(grid, mu, comm or MPI.COMM_WORLD, DISTRIBUTED[layout])
+            return cls(grid, stokes, BlockTransfer(grid, stokes, kernel), layout=layout)
         return cls(grid, StokesFFT(grid, mu, backend=fft, comm=comm), Transfer(grid, kernel, comm=comm))
 
     @property
     def local_slice(self):
         """The part of the global grid this rank holds (index slices along x, y, (z))."""
-        if self.layout == "distributed":
+        if self.layout in DISTRIBUTED:
             return tuple(self.stokes.local_slice)
         return tuple(slice(0, self.grid.N) for _ in range(self.grid.dim))
 
@@ -89,3 +92,29 @@ class FluidCoupling:
         axes = self.grid.coordinates()
         return [a[s].reshape([-1 if b == i else 1 for b in range(self.grid.dim)])
                 for i, (a, s) in enumerate(zip(axes, self.local_slice))]
+
+    def probe(self, field, points):
+        """A scalar grid field (this rank's part, as the solver returns it) at ``points`` (m, d), multilinearly
+        between the grid's nodes, periodic; the same values on every rank (collective on a distributed
+        grid: each rank adds the corners it holds, and the ranks' sums are summed)."""
+        import numpy as np
+
+        g = self.grid
+        x = np.asarray(points, dtype=np.float64).reshape(-1, g.dim) / g.h
+        i0 = np.floor(x).astype(np.int64)
+        w = x - i0
+        sl = self.local_slice
+        out = np.zeros(len(x))
+        for corner in np.ndindex(*(2,) * g.dim):
+            idx = [(i0[:, k] + corner[k]) % g.N for k in range(g.dim)]
+            held = np.ones(len(x), dtype=bool)
+            for k, s in enumerate(sl):
+                held &= (idx[k] >= s.start) & (idx[k] < s.stop)
+            weight = np.prod([w[:, k] if corner[k] else 1 - w[:, k] for k in range(g.dim)], axis=0)
+            local = tuple(np.where(held, idx[k] - sl[k].start, 0) for k in range(g.dim))
+            out += np.where(held, weight * field[local], 0.0)
+        if self.layout in DISTRIBUTED and self.stokes.comm.size > 1:
+            total = np.empty_like(out)
+            self.stokes.comm.Allreduce(out, total, op=MPI.SUM)
+            return total
+        return out

@@ -30,10 +30,10 @@ vectorises them.
 :class:`StencilTransfer` is what every transfer shares (the grid and kernel checks,
 the stencil pass into buffers reused from call to call, the number of points, the
 check that ``set_points`` came first); :class:`Transfer` is the replicated grid's, and
-:class:`fem_poroib.fluid.distributed.SlabTransfer` the slab-distributed grid's.  The
+:class:`fem_poroib.fluid.distributed.BlockTransfer` the distributed grid's.  The
 compiled loops :func:`spread_2d`, :func:`interpolate_2d`, :func:`spread_3d` and
 :func:`interpolate_3d` take the stencil and a grid array of any size (the
-replicated grid, or one rank's x-slab padded with ghost planes).
+replicated grid, or one rank's block padded with ghost planes).
 
 Parallel use of :class:`Transfer`: the grid is replicated on every rank; each rank
 sets only the points it owns, and :meth:`Transfer.spread` sums the ranks' grids
@@ -378,7 +378,7 @@ class StencilTransfer:
     and knows how many points the last ``set_points`` had and whether there was one (``_ready``).  A
     subclass implements ``set_points(X, strict=True)`` (returning True if every point was
     placed), ``spread`` and ``interpolate``: :class:`Transfer` on the replicated grid,
-    :class:`fem_poroib.fluid.distributed.SlabTransfer` on x-slabs.
+    :class:`fem_poroib.fluid.distributed.BlockTransfer` on slabs and pencils.
     """
 
     def __init__(self, grid, kernel=DEFAULT_KERNEL):

@@ -559,25 +559,41 @@ class _Collection:
 class GridVTK(_Collection):
     """Eulerian velocity (and pressure) snapshots as ``<folder>/<name>_NNNN.vti`` and ``<name>.pvd``.
 
-    With a distributed grid (``local_slice``: this rank's x-slab, from
+    With a distributed grid (``local_slice``: this rank's block, an x-slab or an x–y pencil, from
     ``FluidCoupling.local_slice``, on more than one rank) every rank writes its own piece
-    ``<name>_NNNN_pRRRR.vti`` (its slab and the next rank's first plane, so that ParaView draws the
-    cells between slabs) and rank 0 writes the ``<name>_NNNN.pvti`` that lists them; the ``.pvd``
-    then points at the ``.pvti`` files.  No rank ever holds more than its slab.
+    ``<name>_NNNN_pRRRR.vti`` (its block and the next ranks' first planes along each cut axis, so
+    that ParaView draws the cells between blocks) and rank 0 writes the ``<name>_NNNN.pvti`` that
+    lists them; the ``.pvd`` then points at the ``.pvti`` files.  No rank ever holds more than its
+    block and those planes.
     """
 
     def __init__(self, grid, folder, name="fluid", comm=None, local_slice=None, t_start=None, source=None):
         super().__init__(folder, name, "vti", comm, t_start, source)
         self.grid = grid
-        self.lo, self.hi = 0, grid.N
+        N = grid.N
+        self.bounds = [(0, N)] * grid.dim
         if local_slice is not None:
-            self.lo, self.hi = int(local_slice[0].start), int(local_slice[0].stop)
-        self.pieces = (self.lo, self.hi) != (0, grid.N)
+            self.bounds = [(int(s.start), int(s.stop)) for s in local_slice]
+        self.pieces = any(b != (0, N) for b in self.bounds)
         if self.pieces:
             self.ext = "pvti"
+            blocks = self.comm.allgather(tuple(self.bounds))
+            self.cut = [a for a in range(grid.dim) if any(bl[a] != (0, N) for bl in blocks)]
+            self.neighbours = {}  # cut axis → (the rank before me, the rank after me) along it
 
-    def _image(self, fields, x_range):
-        """The XML of one ImageData file holding ``fields`` (name → array [c, i, j(, k)] or [i, j(, k)]) on x_range."""
+            def holder(a, start):
+                return next(r for r, bl in enumerate(blocks) if bl[a][0] == start
+                            and all(bl[b] == self.bounds[b] for b in range(grid.dim) if b != a))
+
+            for a in self.cut:
+                lo, hi = self.bounds[a]
+                before = next(r for r, bl in enumerate(blocks) if bl[a][1] % N == lo
+                              and all(bl[b] == self.bounds[b] for b in range(grid.dim) if b != a))
+                self.neighbours[a] = (before, holder(a, hi % N))
+
+    def _image(self, fields, ranges):
+        """The XML of one ImageData file holding ``fields`` (name → array [c, i, j(, k)] or [i, j(, k)]) on
+        the node ranges ``ranges`` (first, last) along each axis."""
         g = self.grid
         d, N = g.dim, g.N
         order = tuple(range(d - 1, -1, -1))  # VTK ImageData is x-fastest: our arrays are [c, i(x), j(y), (k(z))]
@@ -591,68 +607,69 @@ class GridVTK(_Collection):
             else:
                 arrays.append(f'<DataArray type="Float64" Name="{name}" format="binary">{_b64(a.transpose(order))}'
                               "</DataArray>")
-        whole = self._extent((0, N - 1))
-        piece = self._extent(x_range)
+        whole = self._extent([(0, N - 1)] * d)
+        piece = self._extent(ranges)
         return ('<?xml version="1.0"?>\n<VTKFile type="ImageData" version="0.1" byte_order="LittleEndian" '
                 'header_type="UInt32">\n'
                 f'<ImageData WholeExtent="{whole}" Origin="0 0 0" Spacing="{self._spacing()}">\n'
                 f'<Piece Extent="{piece}">\n<PointData Vectors="velocity">\n' + "\n".join(arrays) +
                 "\n</PointData>\n</Piece>\n</ImageData>\n</VTKFile>\n")
 
-    def _extent(self, x_range):
-        g = self.grid
-        return f"{x_range[0]} {x_range[1]} " + " ".join(f"0 {g.N - 1}" for _ in range(g.dim - 1)) + \
-            (" 0 0" if g.dim == 2 else "")
+    def _extent(self, ranges):
+        return " ".join(f"{a} {b}" for a, b in ranges) + (" 0 0" if self.grid.dim == 2 else "")
 
     def _spacing(self):
         g = self.grid
         return " ".join([repr(g.h)] * g.dim) + (" 1" if g.dim == 2 else "")
 
     def write(self, t, u, p=None):
-        """Write one snapshot (collective with a distributed grid: u, p are then this rank's slabs)."""
+        """Write one snapshot (collective with a distributed grid: u, p are then this rank's blocks)."""
         fields = {"velocity": u} if p is None else {"velocity": u, "pressure": p}
         if not self.pieces:
-            return self._write_root(t, lambda: self._image(fields, (0, self.grid.N - 1)))
+            return self._write_root(t, lambda: self._image(fields, [(0, self.grid.N - 1)] * self.grid.dim))
         return self._write_pieces(t, fields)
 
     def _write_pieces(self, t, fields):
-        comm, N = self.comm, self.grid.N
-        slabs = comm.allgather((self.lo, self.hi))
-        upper = [lo for lo, _ in slabs].index(self.hi % N)  # the rank whose first plane follows mine
-        lower = [hi % N for _, hi in slabs].index(self.lo)
+        comm, N, d = self.comm, self.grid.N, self.grid.dim
         extended = {}
-        for name, a in fields.items():  # my slab and the next slab's first plane (not across the seam)
-            first = np.ascontiguousarray(a[:, :1] if a.ndim == self.grid.dim + 1 else a[:1])
-            after = np.empty_like(first)
-            comm.Sendrecv(first, dest=lower, sendtag=21, recvbuf=after, source=upper, recvtag=21)
-            axis = 1 if a.ndim == self.grid.dim + 1 else 0
-            extended[name] = np.concatenate([a, after], axis=axis) if self.hi < N else a
-        stop = self.hi if self.hi < N else N - 1
+        for name, a in fields.items():
+            # my block and the next block's first plane along each cut axis (not across the seam), the last
+            # cut axis first, so that the corner comes with the next block's planes along the first
+            shift = 1 if a.ndim == d + 1 else 0
+            for axis in reversed(self.cut):
+                before, after = self.neighbours[axis]
+                first = np.ascontiguousarray(np.take(a, [0], axis=axis + shift))
+                received = np.empty_like(first)
+                comm.Sendrecv(first, dest=before, sendtag=21, recvbuf=received, source=after, recvtag=21)
+                if self.bounds[axis][1] < N:
+                    a = np.concatenate([a, received], axis=axis + shift)
+            extended[name] = a
+        ranges = [(lo, hi if hi < N else N - 1) for lo, hi in self.bounds]
         index = self._begin(t)
         piece = f"{self.name}_{index:04d}_p{comm.rank:04d}.vti"
         error = None
         try:
-            save_bytes_atomic(self.folder / piece, self._image(extended, (self.lo, stop)).encode(), "output",
+            save_bytes_atomic(self.folder / piece, self._image(extended, ranges).encode(), "output",
                               create=False)
         except FileWriteError as exc:
             error = exc
         raise_together(comm, error)
-        extents = comm.gather((self.lo, stop, piece), root=0)
+        extents = comm.gather((ranges, piece), root=0)
         if self.rank != 0:
             self._end(t, index, None)
             return None
         point = "".join(f'<PDataArray type="Float64" Name="{name}"'
                         + (' NumberOfComponents="3"' if a.ndim == self.grid.dim + 1 else "") + "/>\n"
                         for name, a in fields.items())
-        listing = "".join(f'<Piece Extent="{self._extent((a, b))}" Source={quoteattr(f)}/>\n' for a, b, f in extents)
+        listing = "".join(f'<Piece Extent="{self._extent(r)}" Source={quoteattr(f)}/>\n' for r, f in extents)
         xml = ('<?xml version="1.0"?>\n<VTKFile type="PImageData" version="0.1" byte_order="LittleEndian" '
                'header_type="UInt32">\n'
-               f'<PImageData WholeExtent="{self._extent((0, N - 1))}" GhostLevel="0" Origin="0 0 0" '
+               f'<PImageData WholeExtent="{self._extent([(0, N - 1)] * d)}" GhostLevel="0" Origin="0 0 0" '
                f'Spacing="{self._spacing()}">\n<PPointData Vectors="velocity">\n{point}</PPointData>\n'
                f"{listing}</PImageData>\n</VTKFile>\n")
         path = error = None
         try:
-            path = self._add(t, index, xml, pieces=[f for _, _, f in extents])
+            path = self._add(t, index, xml, pieces=[f for _, f in extents])
         except FileWriteError as exc:
             error = exc
         self._end(t, index, error)

@@ -82,20 +82,19 @@ def read_vti(path):
     root = ET.parse(path).getroot()
     if root.get("type") == "PImageData":  # the pieces of a distributed grid (overlapping by one plane)
         image = root.find("PImageData")
-        n_whole = int(image.get("WholeExtent").split()[1]) + 1
+        whole = [int(v) for v in image.get("WholeExtent").split()]
+        dim = 2 if whole[5] == whole[4] else 3
+        n_whole = [whole[2 * a + 1] + 1 for a in range(dim)]
         vector = {da.get("Name"): int(da.get("NumberOfComponents", "1")) > 1 for da in image.iter("PDataArray")}
         out = {}
         for piece in image.iter("Piece"):
-            x0 = int(piece.get("Extent").split()[0])
+            first = [int(v) for v in piece.get("Extent").split()][0:2 * dim:2]
             for name, a in read_vti(path.parent / piece.get("Source")).items():
-                axis = 1 if vector[name] else 0
+                shift = 1 if vector[name] else 0
                 if name not in out:
-                    shape = list(a.shape)
-                    shape[axis] = n_whole
-                    out[name] = np.empty(shape)
-                index = [slice(None)] * a.ndim
-                index[axis] = slice(x0, x0 + a.shape[axis])
-                out[name][tuple(index)] = a
+                    out[name] = np.empty(a.shape[:shift] + tuple(n_whole))
+                index = (slice(None),) * shift + tuple(slice(f, f + n) for f, n in zip(first, a.shape[shift:]))
+                out[name][index] = a
         return out
     image = root.find("ImageData")
     ext = [int(v) for v in image.find("Piece").get("Extent").split()]
