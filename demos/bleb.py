@@ -32,6 +32,7 @@ import math
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 from mpi4py import MPI
 
@@ -58,7 +59,8 @@ PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 # system stepped with the scene's integrator.  `setup` is what a test or a notebook calls:
 #
 #     built, sim, recorder = setup("viscous", "per-point", t_end=0.2)
-#     sim.advance_to(0.1); recorder.sample(sim.t)
+#     sim.observe(lambda s: recorder.sample(s.t), every=0.01)  # between steps, from the step's interpolant
+#     sim.advance_to(0.1)
 
 
 # +
@@ -129,8 +131,77 @@ def far_from(points, curve, r):
     half = 0.5 * float(np.linalg.norm(np.roll(curve, -1, axis=0) - curve, axis=1).max())
     far = near_point >= r
     unsure = np.flatnonzero(far & (near_point < r + half))
-    far[unsure] = distance_to_curve(points[unsure], curve) >= r
+    far[unsure] = _far_from_segments(np.ascontiguousarray(points[unsure]), np.ascontiguousarray(curve), r)
     return far
+
+
+@numba.njit(cache=True)
+def _inside(px, py, polygon):
+    """The crossing-number test of a point against a closed polygon (the point not on its boundary)."""
+    M = polygon.shape[0]
+    inside = False
+    for m in range(M):
+        ax, ay = polygon[m, 0], polygon[m, 1]
+        bx, by = polygon[(m + 1) % M, 0], polygon[(m + 1) % M, 1]
+        if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+            inside = not inside
+    return inside
+
+
+@numba.njit(cache=True)
+def _far(px, py, curve, r, half):
+    """Whether the point is at least r from the closed polyline (as far_from: the nearest vertex decides,
+    except within ``half``, half the longest segment, of r, where the segments do)."""
+    M = curve.shape[0]
+    nearest = np.inf
+    for m in range(M):
+        dx, dy = px - curve[m, 0], py - curve[m, 1]
+        nearest = min(nearest, dx * dx + dy * dy)
+    nearest = math.sqrt(nearest)
+    if nearest < r:
+        return False
+    return nearest >= r + half or not _segment_within(px, py, curve, r)
+
+
+@numba.njit(cache=True)
+def _band_regions(points, membrane, cortex, r, half_m, half_c):
+    """(inside the cortex, outside the membrane), each at least r from both curves, for each point: the
+    tests of far_from and inside_polygon in one compiled pass."""
+    n = points.shape[0]
+    inside = np.zeros(n, dtype=np.bool_)
+    outside = np.zeros(n, dtype=np.bool_)
+    for p in range(n):
+        px, py = points[p, 0], points[p, 1]
+        if _far(px, py, membrane, r, half_m) and _far(px, py, cortex, r, half_c):
+            inside[p] = _inside(px, py, cortex)
+            outside[p] = not _inside(px, py, membrane)
+    return inside, outside
+
+
+@numba.njit(cache=True)
+def _segment_within(px, py, curve, r):
+    """Whether a segment of the closed polyline comes nearer than r to the point (distance_to_curve's
+    arithmetic; the loop stops at the first such segment)."""
+    M = curve.shape[0]
+    for m in range(M):
+        ax, ay = curve[m, 0], curve[m, 1]
+        bx, by = curve[(m + 1) % M, 0], curve[(m + 1) % M, 1]
+        abx, aby = bx - ax, by - ay
+        t = ((px - ax) * abx + (py - ay) * aby) / (abx * abx + aby * aby)
+        t = min(max(t, 0.0), 1.0)
+        dx, dy = px - (ax + t * abx), py - (ay + t * aby)
+        if math.sqrt(dx * dx + dy * dy) < r:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _far_from_segments(points, curve, r):
+    """Whether each point is at least r from every segment of the closed polyline."""
+    out = np.ones(points.shape[0], dtype=np.bool_)
+    for p in range(points.shape[0]):
+        out[p] = not _segment_within(points[p, 0], points[p, 1], curve, r)
+    return out
 
 
 def cut_of(built):
@@ -175,7 +246,31 @@ class Recorder:
         self.snapshots.append((t, p.copy(), curves))
 
     def regions(self):
-        """Grid nodes inside the cortex and outside the membrane, each at least 2h from both curves."""
+        """Grid nodes inside the cortex and outside the membrane, each at least 2h from both curves.
+
+        Only the nodes of the annulus about the centre that holds both curves (widened by 2h and half
+        the longest segment: no point of a segment lies further in or out) are tested point by point;
+        inside the annulus's inner circle every node is inside both curves and far from them (the
+        circle holds no curve and its centre is inside the cortex), outside its outer circle every
+        node is outside both and far.  The result is that of testing every node."""
+        membrane, cortex = self.membrane.X, self.cortex.X
+        both = np.concatenate([membrane, cortex])
+        c = cortex.mean(axis=0)
+        r_curves = np.linalg.norm(both - c, axis=1)
+        half_m, half_c = (0.5 * float(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1).max()) for x in (membrane, cortex))
+        half = max(half_m, half_c)
+        r = np.linalg.norm(self.nodes - c, axis=1)
+        inner, outer = r < r_curves.min() - half - 2 * self.h, r > r_curves.max() + half + 2 * self.h
+        band = np.flatnonzero(~inner & ~outer)
+        if inner.any():
+            assert inside_polygon(c[None], cortex)[0], "the cortex's centroid must lie inside it"
+        inside, outside = inner.copy(), outer.copy()
+        inside[band], outside[band] = _band_regions(np.ascontiguousarray(self.nodes[band]), membrane, cortex,
+                                                    2 * self.h, half_m, half_c)
+        return inside, outside
+
+    def regions_everywhere(self):
+        """:meth:`regions` by testing every node (what the tests compare it with)."""
         membrane, cortex = self.membrane.X, self.cortex.X
         far = far_from(self.nodes, membrane, 2 * self.h) & far_from(self.nodes, cortex, 2 * self.h)
         return far & inside_polygon(self.nodes, cortex), far & ~inside_polygon(self.nodes, membrane)
@@ -346,21 +441,22 @@ def main(argv=None):
         + (f"dt = {sim.dt:.3g} s, {round(t_end / sim.dt)} steps" if sim.control.adaptive is None else
            f"error-controlled, first dt {sim.dt:.3g} s"))
 
-    u, p = recorder.sample(0.0)
-    recorder.snapshot(0.0, p)
     n_samples = max(1, round(t_end / args.sample))
-    snap_at = {max(1, round(f * n_samples)) for f in (0.05, 0.25, 1.0)}  # t = 1, 5, 20 s of a 20 s run
+    snap_at = {0} | {max(1, round(f * n_samples)) for f in (0.05, 0.25, 1.0)}  # t = 0, 1, 5, 20 s of a 20 s run
     with paraview_output(sim, built.structures, args.output) as output, sim.interruptible():
-        if output:
-            output.write(0.0, (u, p))
-        wall0 = time.perf_counter()
-        for i in range(1, n_samples + 1):
-            sim.advance_to(i * t_end / n_samples)
+        count = iter(range(n_samples + 1))
+
+        def observe(sim):  # every sample time (between steps: read from the step's interpolant)
+            i = next(count)
             u, p = recorder.sample(sim.t)
             if i in snap_at:
                 recorder.snapshot(sim.t, p)
             if output and (i % every == 0 or i == n_samples):
                 output.write(sim.t, (u, p))
+
+        sim.observe(observe, every=t_end / n_samples)
+        wall0 = time.perf_counter()
+        sim.advance_to(t_end)
 
     summary = recorder.summary()
     summary.update(model=args.model, reading=args.reading, scene=str(SCENES[args.model, args.reading].name),

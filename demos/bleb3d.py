@@ -267,16 +267,18 @@ def main(argv=None):
     n = max(1, round(t_end / sample))
     say(f"{built.scene.name}: " + ", ".join(f"{b.name} ({b.structure.n_global})" for b in built.system.bodies)
         + f"; {sim.integrator.label()}, N = {built.scene.fluid.N}, to t = {t_end:g} s")
-    u, p = recorder.sample(0.0, section=True)
     wall0 = time.perf_counter()
     with paraview_output(sim, built.structures, args.output) as output, sim.interruptible():
-        if output:
-            output.write(0.0, (u, p))
-        for i in range(1, n + 1):
-            sim.advance_to(i * t_end / n)
-            u, p = recorder.sample(sim.t, section=i in (n // 5, n))
+        count = iter(range(n + 1))
+
+        def observe(sim):  # every sample time (between steps: read from the step's interpolant)
+            i = next(count)
+            u, p = recorder.sample(sim.t, section=i in (0, n // 5, n))
             if output:
                 output.write(sim.t, (u, p))
+
+        sim.observe(observe, every=t_end / n)
+        sim.advance_to(t_end)
     wall = time.perf_counter() - wall0
     memory = peak_memory_mb(comm)  # collective
     if comm.rank != 0:

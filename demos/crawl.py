@@ -54,7 +54,8 @@ CHECK_EVERY = 10  # steps between the checks for NaN and inverted elements (a fa
 # test or a notebook calls:
 #
 #     built, sim, recorder = setup("elastic", periods=0.2)
-#     sim.advance_to(10.0); recorder.sample(sim.t)
+#     sim.observe(lambda s: recorder.sample(s.t), every=1.0)  # between steps, from the step's interpolant
+#     sim.advance_to(10.0)
 
 
 # +
@@ -244,19 +245,22 @@ def main(argv=None):
         if comm.rank == 0:
             snapshots.append((round(t, 6), X, M))
 
-    snapshot(0.0)
     with paraview_output(sim, built.structures, args.output) as output:
-        if output:
-            output.write(0.0)
+        count = iter(range(n_samples + 1))
+
+        def observe(sim):  # every sample time (between steps: read from the step's interpolant)
+            i = next(count)
+            if i > 0:
+                recorder.sample(sim.t)
+            if i == 0 or i in snap_at:
+                snapshot(sim.t)
+                if output:
+                    output.write(sim.t)
+
+        sim.observe(observe, every=t_end / n_samples)
         wall0 = time.perf_counter()
         with sim.interruptible():
-            for i in range(1, n_samples + 1):
-                sim.advance_to(i * t_end / n_samples)
-                recorder.sample(sim.t)
-                if i in snap_at:
-                    snapshot(sim.t)
-                    if output:
-                        output.write(sim.t)
+            sim.advance_to(t_end)
 
     summary = recorder.summary(period)
     summary.update(model=args.model, **run_record(sim, time.perf_counter() - wall0), period_s=period, t_end=sim.t,

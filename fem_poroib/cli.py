@@ -102,6 +102,7 @@ def load_script(path):
     path = Path(path)
     spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # as an import does: numba's cache of the script's kernels looks it up there
     spec.loader.exec_module(module)
     return module
 
@@ -646,12 +647,19 @@ def _run(args):
         if output is None:
             sim.advance_to(t_end)
         else:
-            output.write(sim.t)
-            k = math.floor(sim.t / sample * (1 + 1e-12)) + 1  # the next snapshot after the start
-            while sim.t < t_end:
-                sim.advance_to(min(k * sample, t_end))
+            start = sim.t
+            written = [start]
+            output.write(start)
+
+            def snapshot(sim):  # every multiple of sample after the start (between steps: from the interpolant)
+                if sim.t > start + 1e-9 * sample:
+                    output.write(sim.t)
+                    written.append(sim.t)
+
+            sim.observe(snapshot, every=sample)
+            sim.advance_to(t_end)
+            if t_end - written[-1] > 1e-9 * sample:  # and the end, if it is not a multiple
                 output.write(sim.t)
-                k += 1
     sim.checkpoint(checkpoint)
     surfaces = surface_measures(built)
     for name, m in surfaces.items():

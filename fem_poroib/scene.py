@@ -522,9 +522,13 @@ class TimeSpec:
                       "in (0, 1); not with initial_layer", None)
     atol: float = key("its absolute part (default: rtol times a length of the scene)", "µm",
                       "> 0; needs rtol", None)
+    dense_output: bool = key("with rtol: samples and snapshots between steps are read from each step's cubic "
+                             "Hermite interpolant, so that they shorten no step (false: a step ends at each)", "",
+                             "true or false", True)
 
     def __post_init__(self):
         _positive("time.t_end", self.t_end)
+        check(isinstance(self.dense_output, bool), "time.dense_output", "must be true or false", self.dense_output)
         _positive("time.initial_layer", self.initial_layer, allow_zero=True)
         _positive("time.adapt_every", self.adapt_every, allow_zero=True)
         if self.rtol is not None:
@@ -543,7 +547,7 @@ class TimeSpec:
     def stepping(self):
         """The :class:`~fem_poroib.stepping.Simulation` keywords this table sets (all but dt)."""
         return {"integrator": self.integrator, "initial_layer": self.initial_layer, "adapt_every": self.adapt_every,
-                "rtol": self.rtol, "atol": self.atol}
+                "rtol": self.rtol, "atol": self.atol, "dense_output": self.dense_output}
 
 
 @dataclass(frozen=True)

@@ -94,6 +94,18 @@ def test_pressure_regions_follow_the_curves():
         assert np.array_equal(bleb.far_from(pts, circle, r), bleb.distance_to_curve(pts, circle) >= r)
 
 
+def test_the_pressure_regions_from_the_annulus_are_those_of_every_node():
+    """Recorder.regions tests only the nodes of the annulus that holds the curves: the same nodes as testing
+    every node, on the cell at rest and after its bleb has grown for 0.3 s."""
+    bleb = load_script(ROOT / "demos" / "bleb.py")
+    built, sim, recorder = bleb.setup("viscous", "per-point", t_end=0.3)
+    for t in (0.0, 0.3):
+        sim.advance_to(t)
+        fast, every = recorder.regions(), recorder.regions_everywhere()
+        assert np.array_equal(fast[0], every[0]) and np.array_equal(fast[1], every[1])
+        assert fast[0].sum() > 500 and fast[1].sum() > 500
+
+
 @pytest.mark.parametrize("nproc", [1, 2])
 def test_poroelastic_bleb_runs_and_writes_paraview_files(tmp_path, nproc):
     path, pv = tmp_path / "p.json", tmp_path / "pv"

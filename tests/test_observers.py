@@ -17,8 +17,8 @@ def loop_of_advance_to(times, **options):
     return sim, seen
 
 
-@pytest.mark.parametrize("options", [dict(dt=4e-4), dict(integrator="rkc2", rtol=1e-3, t_end=0.05)],
-                         ids=["fixed", "error-controlled"])
+@pytest.mark.parametrize("options", [dict(dt=4e-4), dict(integrator="rkc2", rtol=1e-3, t_end=0.05, dense_output=False)],
+                         ids=["fixed", "error-controlled, no dense output"])
 def test_an_observer_by_time_is_a_loop_of_advance_to(options):
     """Every 0.01 to t = 0.05 (the first call at t = 0): the times, the values seen and the final state are
     those of advance_to(0.01 k) one by one, bit for bit (a step ends at each observation time)."""
@@ -31,6 +31,56 @@ def test_an_observer_by_time_is_a_loop_of_advance_to(options):
     assert seen == expected
     assert np.array_equal(sim.system.network.q_owned, loop.system.network.q_owned)
     assert sim.step_count == loop.step_count
+
+
+@pytest.mark.parametrize("integrator, rtol", [("rkc2", 1e-3), ("heun", 1e-4), ("explicit-euler", 1e-3),
+                                               ("sdirk2", 1e-3)])
+def test_with_dense_output_sampling_changes_no_step(integrator, rtol):
+    """Error-controlled, an observer every 0.001 (far more often than the steps): the run takes the steps of a
+    run without observers and ends in its state bit for bit; what the observer sees between steps (the cubic
+    Hermite interpolant) is the exact series to the run's own accuracy, and within the tolerance of the
+    values a run that ends a step at each time sees."""
+    from fem_poroib.radial import errors
+    from fem_poroib.reference import RadialExact
+
+    T = 0.05
+    plain, problem = radial_setup(N=32, integrator=integrator, rtol=rtol, t_end=T)
+    plain.advance_to(T)
+    reference = RadialExact(problem)
+    runs = {}
+    for dense in (True, False):
+        sim, _ = radial_setup(N=32, integrator=integrator, rtol=rtol, t_end=T, dense_output=dense)
+        seen = []
+        sim.observe(lambda s: seen.append((s.t, errors(s, problem, reference, s.t)[0],
+                                           s.system.network.q_owned.copy())), every=0.001)
+        sim.advance_to(T)
+        runs[dense] = sim, seen
+    sim, seen = runs[True]
+    stopping, seen_stopping = runs[False]
+    assert sim.step_count == plain.step_count < stopping.step_count
+    assert np.array_equal(sim.system.network.q_owned, plain.system.network.q_owned)
+    assert [t for t, _, _ in seen] == pytest.approx(np.arange(51) * 0.001, abs=1e-12)
+    assert sim.dense.served == 49  # t = 0 and t = T are the run's own states
+    scale = np.abs(plain.system.network.q_owned).max()
+    for (t, err, q), (_, err_stop, q_stop) in zip(seen, seen_stopping):
+        assert err <= 1.2 * err_stop + 2 * rtol, (t, err, err_stop)  # L2 against the exact series, / q_max
+        assert np.abs(q - q_stop).max() <= 3 * rtol * scale, t
+
+
+def test_dense_output_is_cubic_hermite():
+    """The interpolant reproduces a cubic exactly (values and slopes at both ends)."""
+    from fem_poroib.stepping.dense import hermite
+
+    def f(t):
+        return np.array([1.0 - 2.0 * t + 0.5 * t**2 + 3.0 * t**3])
+
+    def df(t):
+        return np.array([-2.0 + t + 9.0 * t**2])
+
+    t0, h = 0.3, 0.7
+    for theta in (0.0, 0.25, 0.6, 1.0):
+        got = hermite(theta, h, f(t0), df(t0), f(t0 + h), df(t0 + h))
+        assert got == pytest.approx(f(t0 + theta * h), rel=1e-13)
 
 
 def test_an_observer_by_time_is_called_once_per_time_across_calls():

@@ -315,7 +315,7 @@ def test_set_none_removes_a_key(tmp_path):
 
 
 @pytest.mark.parametrize("item, message", [
-    ("time.rtoll=none", "time.rtoll: unknown key (--set time.rtoll=none); allowed: adapt_every, atol, dt, "
+    ("time.rtoll=none", "time.rtoll: unknown key (--set time.rtoll=none); allowed: adapt_every, atol, dense_output, dt, "
                         "initial_layer, integrator, rtol, t_end"),
     ("curves.membrane.radiuss=none", "curves.membrane.radiuss: unknown key (--set curves.membrane.radiuss=none); "
                                      "allowed: boundary_of, center, motion, points, radius, tension"),
@@ -345,7 +345,7 @@ def test_set_none_of_an_unknown_key_is_one_line(nproc):
     lines = [ln for ln in out.stderr.splitlines() if "error" in ln]
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
     assert lines[0] == ("fem-poroib: error: time.rtoll: unknown key (--set time.rtoll=none); allowed: adapt_every, "
-                        "atol, dt, initial_layer, integrator, rtol, t_end") and "is valid" not in out.stdout
+                        "atol, dense_output, dt, initial_layer, integrator, rtol, t_end") and "is valid" not in out.stdout
 
 
 SHEARED = """name = "a ring in a shear flow"

@@ -160,6 +160,7 @@ class AdaptiveStepper:
         self.time_scale = float(time_scale)
         self.floor = FLOOR * self.time_scale
         self.start = None  # velocities at the current state, when the last step computed them
+        self.last_step = None  # (t₀, Δt, F₀, F₁) of the step accepted last (F: velocities at its ends, or None)
         self._vector = None  # ρ's eigenvector: warm start of the next estimate
         self.rho = None
         self.since_rho = 0
@@ -235,6 +236,16 @@ class AdaptiveStepper:
             return dt, True
         return dt, False
 
+    @property
+    def saved(self):
+        """The whole state (bodies and exact parts) before the last attempt: after an accepted step, its start."""
+        return self._saved
+
+    @property
+    def before(self):
+        """The bodies' owned states before the last attempt."""
+        return self._before
+
     def save(self):
         """Keep the state before an attempt (restored exactly if it is rejected)."""
         for kept, a in zip(self._saved, self.system.state_arrays()):
@@ -253,8 +264,9 @@ class AdaptiveStepper:
             problem = "NaN/Inf in the error estimate"
         return err, problem
 
-    def accept(self, dt, err, end, clipped):
-        """Take the step: the next proposal (a step cut short at a stop keeps the proposal it had).
+    def accept(self, dt, err, end, clipped, t=None, start=None):
+        """Take the step (from ``t``, begun with the velocities ``start`` if known): the next proposal (a
+        step cut short at a stop keeps the proposal it had).
 
         An implicit scheme holds Δt where the proposal is only a little larger (it keeps its
         factorisation, as RADAU5 does for ratios in [1, 1.2]) and does not grow it after a step
@@ -263,6 +275,7 @@ class AdaptiveStepper:
         if self.integrator.implicit and (dt <= proposal <= HOLD * dt or self.integrator.converging_slowly()):
             proposal = min(proposal, dt)
         self.dt = max(proposal, self.dt) if clipped else proposal
+        self.last_step = (t, dt, start, end)
         self.start = end
         self.accepted += 1
         self.dt_min, self.dt_max = min(self.dt_min, dt), max(self.dt_max, dt)

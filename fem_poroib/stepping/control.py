@@ -217,14 +217,15 @@ class StepControl:
                 raise ToleranceFailure(self._tolerance_failure(step, t, math.nan, None))
             stepper.save()
             failure = None
+            start = stepper.start
             try:
-                errors, end = self.integrator.attempt(dt, stepper.start)
+                errors, end = self.integrator.attempt(dt, start)
             except NewtonFailure as exc:  # raised on every rank together: a rejection, retried at a shorter step
                 errors, end, failure = None, None, str(exc)
             system.clock.t = t
             err, problem = stepper.judge(errors, failure)
             if problem is None and err <= 1.0:
-                stepper.accept(dt, err, end, clipped)
+                stepper.accept(dt, err, end, clipped, t, start)
                 self.shift_origin(t + dt, step + 1)
                 self.dt, self.rho = stepper.dt, stepper.rho
                 return

@@ -1,8 +1,10 @@
 """Observers of a run: callables that the loop calls with the simulation as it advances.
 
 An observer is due every ``steps`` steps, or every ``every`` of simulated time (at t = 0, every,
-2 every, ...: a run's step ends at each such time, as if the caller had advanced to it, and the
-run's results are those of ``advance_to`` the sample times one by one).  Both kinds are called
+2 every, ...).  In a fixed-step run, or with ``dense_output=False``, a step ends at each such time,
+as if the caller had advanced to it, and the run's results are those of ``advance_to`` the sample
+times one by one.  In an error-controlled run the observer is shown the state at its time read
+from the step's interpolant (:mod:`~fem_poroib.stepping.dense`), and sampling changes no step.  Both kinds are called
 after the state is checked, so an observer never sees a state the guard would refuse, and in the
 order they were added.  Like Dedalus' evaluator handlers (``sim_dt``, ``iter``), they let a script
 measure a run without writing its own loop::

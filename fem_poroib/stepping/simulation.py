@@ -18,6 +18,7 @@ import math
 from ..errors import InstabilityError, check, is_real
 from .checkpointer import Checkpointer
 from .control import MAX_STEPS, StepControl, ToleranceFailure
+from .dense import DenseOutput
 from .guard import Guard
 from .implicit import NewtonFailure
 from .interrupts import Interrupts
@@ -36,12 +37,13 @@ class Simulation:
     Δt keeps the estimated local error within the tolerance; ``dt`` is then the first step tried.
     ``checkpoint_every`` (steps) or ``checkpoint_interval`` (simulated time) write ``checkpoint_path``
     (``.npz`` gathered on rank 0, or a ``.ckpt`` folder); ``failure_path`` gets a failed run's last
-    good state."""
+    good state.  With a tolerance and ``dense_output`` (the default) the observers by time are served
+    from each step's interpolant (:mod:`~fem_poroib.stepping.dense`): sampling changes no step."""
 
     def __init__(self, system, integrator="explicit-euler", dt=None, *, safety=0.5, adapt_every=0.0,
                  initial_layer=0.0, check_every=1, failure_path=None, checkpoint_path=None, checkpoint_every=0,
                  checkpoint_interval=0.0, metadata=None, progress_every=0.0, t_end=None, rtol=None, atol=None,
-                 allow_unstable_dt=False):
+                 allow_unstable_dt=False, dense_output=True):
         self.system = system
         self.checkpoints = Checkpointer(checkpoint_path, checkpoint_every, checkpoint_interval, failure_path, metadata)
         self.progress = Progress(progress_every, t_end, system.comm)
@@ -51,13 +53,15 @@ class Simulation:
                                    t_end=t_end, allow_unstable_dt=allow_unstable_dt)
         self.checkpoints.schedule(self.control.dt, by_time=self.control.adaptive is not None)
         self.interrupts, self.observers = Interrupts(system.comm), Observers()
+        self.dense = DenseOutput(self) if dense_output and self.control.adaptive is not None else None
+        self._dense_t = None  # the time of the interpolated state an observer is shown (None: the run's own)
         self.step_count = 0
         self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
         self.stopwatch = Stopwatch()  # seconds in the stepping loop (checkpoint writes and failure reports excluded)
         system.velocities(), system.state_check(), system.reset_timers()  # warm up: compile every kernel once
 
     # --- the clock (the step controller's) --------------------------------------------------------
-    t = property(lambda self: self.control.time(self.step_count))
+    t = property(lambda self: self.control.time(self.step_count) if self._dense_t is None else self._dense_t)
     dt = property(lambda self: self.control.dt)
     rho = property(lambda self: self.control.rho)
     dt_stable = property(lambda self: self.control.dt_stable)
@@ -99,7 +103,8 @@ class Simulation:
         self.control.check_steps(self.t, t_target, name="t")
         self.observers.call_time(self)
         while t_target - self.t > 1e-9 * self.dt:
-            self._advance_exactly(min(self.observers.next_time(self.t), t_target))
+            stop = t_target if self.dense is not None else min(self.observers.next_time(self.t), t_target)
+            self._advance_exactly(stop)
             self.observers.call_time(self)
 
     def _advance_exactly(self, t_target):
@@ -120,6 +125,7 @@ class Simulation:
         False if it did not step because Δt changed."""
         t = self.control.time(self.step_count)
         self.system.clock.t = t
+        t_before = t
         try:
             if not self.control.take_step(self.step_count, t, dt, t_stop, self._check_unchecked, stop_if_dt_changes):
                 return False  # advance_to recounts the steps left with the new dt
@@ -134,9 +140,12 @@ class Simulation:
         self.steps_run += 1
         checkpoint_due = self.checkpoints.due(self.step_count, self.t)
         observed = self.observers.steps_due(self.step_count)
+        dense = self.dense is not None and self.dense.due(t_before, self.t)
         signum = self.interrupts.agreed(self.step_count)
-        if self.guard.due(self.step_count) or last or checkpoint_due or observed or signum:
+        if self.guard.due(self.step_count) or last or checkpoint_due or observed or dense or signum:
             self._check()  # nothing unchecked is ever written, observed or handed back
+        if dense:
+            self.dense.serve(t_before, self.t)
         if checkpoint_due:
             with self.stopwatch.paused():
                 self.checkpoint(self.checkpoints.path)
