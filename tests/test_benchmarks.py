@@ -105,6 +105,19 @@ def test_tolerance_study_quick(tmp_path):
     assert report["references"]["32"]["L2_spatial"] > 0
 
 
+def test_implicit_cost_quick(tmp_path):
+    """The implicit path's cost: forward Euler and SDIRK2 on both force paths, the solver's time split."""
+    path = tmp_path / "implicit.json"
+    bench("implicit_cost.py", "--quick", "--json", str(path))
+    rows = json.loads(path.read_text())["rows"]
+    assert [(r["integrator"], r["path"]) for r in rows] == [("explicit-euler", "compiled"), ("sdirk2", "compiled"),
+                                                            ("sdirk2", "dolfinx")]
+    compiled, dolfinx = rows[1], rows[2]
+    assert compiled["block_size"] == dolfinx["block_size"] == 2 and compiled["factorizations"] == 1
+    assert math.isclose(compiled["L2"], dolfinx["L2"], rel_tol=1e-8)  # the same Hessian on both paths
+    assert compiled["substitute_s"] > 0 and compiled["factorise_s"] > 0
+
+
 def test_surface_cost_quick(tmp_path):
     path = tmp_path / "surface.json"
     bench("surface_cost.py", "--quick", "--json", str(path))

@@ -61,6 +61,18 @@ def test_newton_solves_the_drag_equation():
         r = net.dA[:, None] * (net.q_owned - target) / a_dt - force.compute()
         assert np.abs(r).max() <= 1e-8 * np.abs(force.compute()).max()
     assert newton.stats["factorizations"] == 1 and newton.stats["solves"] == 2
+    assert newton.timers["factorise"] > 0 and newton.timers["substitute"] > 0 and newton.timers["assemble"] > 0
+
+
+@pytest.mark.parametrize("path", ["compiled", "dolfinx"])
+def test_the_newton_matrix_has_the_nodes_block_size(path):
+    """The Hessian's matrix groups each node's d unknowns (block size d) on both force paths: the direct
+    solver's analysis uses it, and the compiled path's matrix once lost it (its solves were 10-20% slower)."""
+    for dim, mesh in ((2, meshes.disk(MPI.COMM_WORLD, h=1.0 / 16)), (3, meshes.ball(MPI.COMM_WORLD, h=0.15))):
+        net = Network(mesh)
+        force = HyperelasticForce(net, neo_hookean(1.0, 1.0), force_path=path)
+        newton = NetworkNewton(net, force, drag=1.0)
+        assert newton._A.getBlockSize() == dim, (path, dim)
 
 
 def test_implicit_needs_an_energy_network():

@@ -251,6 +251,11 @@ class PointwiseMaterial:
         n = self._n_dofs
         A = PETSc.Mat().createAIJWithArrays((n, n), (indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
                                                      values), bsize=self.dim, comm=PETSc.COMM_SELF)
+        # the block size as dolfinx's matrix has it (petsc4py 3.18 drops createAIJWithArrays' bsize): the
+        # direct solver's analysis groups each node's d unknowns, and without it MUMPS's factorisation and
+        # back-substitutions were 10-20% slower at N = 256 (benchmarks/implicit_cost.py)
+        if A.getBlockSize() != self.dim:
+            A.setBlockSizes(self.dim, self.dim)
         values[:] = np.arange(values.size)  # the value array must be PETSc's own, not a copy
         A.assemble()
         shared = np.array_equal(A.getValuesCSR()[2], values)

@@ -106,6 +106,10 @@ class NetworkNewton:
         self._shift = None  # ξ/(aΔt) the current factorisation was built with
         self._stale = True
         self.stats = {"solves": 0, "iterations": 0, "factorizations": 0, "residuals": 0}
+        # seconds in the linear solver: the first solve after a refactorisation (it factorises), the others
+        # (back-substitutions with the kept factors); and assembling the Hessian
+        self.timers = {"factorise": 0.0, "substitute": 0.0, "assemble": 0.0}
+        self._factor_pending = False
         self.last_iterations = 0  # Newton iterations of the last solve
         self.seconds = 0.0
 
@@ -113,6 +117,7 @@ class NetworkNewton:
         return math.sqrt(self.comm.allreduce(float(np.dot(a, a)), op=MPI.SUM))
 
     def _refactor(self, shift):
+        tick = time.perf_counter()
         self.force.assemble_stiffness(self._A)
         self._diag.array[:] = shift * self._drag_w
         self._A.setDiagonal(self._diag, addv=PETSc.InsertMode.ADD_VALUES)
@@ -120,14 +125,20 @@ class NetworkNewton:
         self.ksp.setOperators(self._A)
         self._shift, self._stale = shift, False
         self.stats["factorizations"] += 1
+        self.timers["assemble"] += time.perf_counter() - tick
+        self._factor_pending = True
 
     def _linear_solve(self, what):
         """dq ← (the kept matrix)⁻¹ r; a PETSc error (a zero pivot: the Jacobian of a nearly inverted
         state) or an unconverged KSP is a :class:`NewtonFailure` naming the solve (``what``)."""
+        tick = time.perf_counter()
         try:
             self.ksp.solve(self._r, self._dq)
         except PETSc.Error as exc:
             raise NewtonFailure(f"the linear solve {what} failed (PETSc error {exc.ierr})") from None
+        finally:
+            self.timers["factorise" if self._factor_pending else "substitute"] += time.perf_counter() - tick
+            self._factor_pending = False
         if self.ksp.getConvergedReason() < 0:
             raise NewtonFailure(f"the linear solve {what} did not converge "
                                 f"(KSP reason {self.ksp.getConvergedReason()})")
@@ -275,7 +286,8 @@ class ImplicitIntegrator(Integrator):
 
     def stats(self):
         s = dict(self.newton.stats)
-        s.update(picard_iterations=self.picard_iterations, newton_seconds=self.newton.seconds)
+        s.update(picard_iterations=self.picard_iterations, newton_seconds=self.newton.seconds,
+                 **{f"{k}_seconds": v for k, v in self.newton.timers.items()})
         return s
 
 
