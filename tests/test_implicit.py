@@ -64,10 +64,32 @@ def test_newton_solves_the_drag_equation():
     assert newton.timers["factorise"] > 0 and newton.timers["substitute"] > 0 and newton.timers["assemble"] > 0
 
 
+def test_a_zero_pivot_of_petscs_lu_switches_to_mumps():
+    """On one rank the factorisation is PETSc's own LU, which does not pivot; a zero pivot (here the first
+    diagonal entry zeroed) switches the solver to MUMPS, which pivots, and the system is solved."""
+    from petsc4py import PETSc
+
+    if not PETSc.Sys.hasExternalPackage("mumps"):
+        pytest.skip("needs PETSc with MUMPS")
+    net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 8))
+    newton = NetworkNewton(net, HyperelasticForce(net, neo_hookean(1.0, 1.0)), drag=1.0)
+    assert newton.ksp.getPC().getFactorSolverType() == "petsc"
+    newton._refactor(1.0)
+    newton._A.setValue(0, 0, 0.0)
+    newton._A.assemble()
+    newton.ksp.setOperators(newton._A)
+    newton._r.array[:] = 1.0
+    newton._linear_solve("with a zero pivot")
+    assert newton.ksp.getPC().getFactorSolverType() == "mumps" and newton.stats["pivoting_switches"] == 1
+    product = newton._dq.duplicate()
+    newton._A.mult(newton._dq, product)
+    assert np.abs(product.array - 1.0).max() < 1e-9
+
+
 @pytest.mark.parametrize("path", ["compiled", "dolfinx"])
 def test_the_newton_matrix_has_the_nodes_block_size(path):
-    """The Hessian's matrix groups each node's d unknowns (block size d) on both force paths: the direct
-    solver's analysis uses it, and the compiled path's matrix once lost it (its solves were 10-20% slower)."""
+    """The Hessian's matrix groups each node's d unknowns (block size d) on both force paths, as dolfinx
+    makes it (the compiled path's matrix had lost it)."""
     for dim, mesh in ((2, meshes.disk(MPI.COMM_WORLD, h=1.0 / 16)), (3, meshes.ball(MPI.COMM_WORLD, h=0.15))):
         net = Network(mesh)
         force = HyperelasticForce(net, neo_hookean(1.0, 1.0), force_path=path)

@@ -251,9 +251,9 @@ class PointwiseMaterial:
         n = self._n_dofs
         A = PETSc.Mat().createAIJWithArrays((n, n), (indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
                                                      values), bsize=self.dim, comm=PETSc.COMM_SELF)
-        # the block size as dolfinx's matrix has it (petsc4py 3.18 drops createAIJWithArrays' bsize): the
-        # direct solver's analysis groups each node's d unknowns, and without it MUMPS's factorisation and
-        # back-substitutions were 10-20% slower at N = 256 (benchmarks/implicit_cost.py)
+        # the block size as dolfinx's matrix has it (petsc4py 3.18 drops createAIJWithArrays' bsize), for the
+        # solvers that group each node's d unknowns (MUMPS's time did not change beyond noise with it at
+        # N = 256: 20.6 against 21.6 ms a back-substitution, benchmarks/implicit_cost.py)
         if A.getBlockSize() != self.dim:
             A.setBlockSizes(self.dim, self.dim)
         values[:] = np.arange(values.size)  # the value array must be PETSc's own, not a copy

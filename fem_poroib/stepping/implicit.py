@@ -63,10 +63,15 @@ class NewtonFailure(InstabilityError):
     """Newton's method or the fluid iteration of an implicit stage did not converge."""
 
 
-def _default_solver_options(prefix):
+def _default_solver_options(prefix, comm):
+    """A direct solve: on one rank PETSc's own LU (its back-substitutions 2.6 times faster than MUMPS's
+    on the radial disk at N = 256, 6.7 against 17-20 ms: benchmarks/implicit_cost.py), on several
+    MUMPS, which factorises in parallel; the user's PETSc options come first."""
     opts = PETSc.Options()
     defaults = {"ksp_type": "preonly", "pc_type": "lu"}
-    if PETSc.Sys.hasExternalPackage("mumps"):
+    if comm.size == 1:
+        defaults["pc_factor_mat_solver_type"] = "petsc"
+    elif PETSc.Sys.hasExternalPackage("mumps"):
         defaults["pc_factor_mat_solver_type"] = "mumps"
     for key, value in defaults.items():
         if not opts.hasName(prefix + key):
@@ -98,14 +103,14 @@ class NetworkNewton:
         self._A = force.create_stiffness_matrix()
         self._diag = self._A.createVecLeft()
         self._r, self._dq = self._A.createVecLeft(), self._A.createVecRight()
-        _default_solver_options(OPTIONS_PREFIX)
+        _default_solver_options(OPTIONS_PREFIX, self.comm)
         self.ksp = PETSc.KSP().create(self.comm)
         self.ksp.setOptionsPrefix(OPTIONS_PREFIX)
         self.ksp.setOperators(self._A)
         self.ksp.setFromOptions()
         self._shift = None  # ξ/(aΔt) the current factorisation was built with
         self._stale = True
-        self.stats = {"solves": 0, "iterations": 0, "factorizations": 0, "residuals": 0}
+        self.stats = {"solves": 0, "iterations": 0, "factorizations": 0, "residuals": 0, "pivoting_switches": 0}
         # seconds in the linear solver: the first solve after a refactorisation (it factorises), the others
         # (back-substitutions with the kept factors); and assembling the Hessian
         self.timers = {"factorise": 0.0, "substitute": 0.0, "assemble": 0.0}
@@ -132,16 +137,35 @@ class NetworkNewton:
         """dq ← (the kept matrix)⁻¹ r; a PETSc error (a zero pivot: the Jacobian of a nearly inverted
         state) or an unconverged KSP is a :class:`NewtonFailure` naming the solve (``what``)."""
         tick = time.perf_counter()
+        failed = None
         try:
             self.ksp.solve(self._r, self._dq)
         except PETSc.Error as exc:
-            raise NewtonFailure(f"the linear solve {what} failed (PETSc error {exc.ierr})") from None
+            failed = f"failed (PETSc error {exc.ierr})"
         finally:
             self.timers["factorise" if self._factor_pending else "substitute"] += time.perf_counter() - tick
             self._factor_pending = False
-        if self.ksp.getConvergedReason() < 0:
-            raise NewtonFailure(f"the linear solve {what} did not converge "
-                                f"(KSP reason {self.ksp.getConvergedReason()})")
+        if failed is None and self.ksp.getConvergedReason() < 0:
+            failed = f"did not converge (KSP reason {self.ksp.getConvergedReason()})"
+        if failed is not None:
+            if self._pivoting_instead():
+                return self._linear_solve(what)
+            raise NewtonFailure(f"the linear solve {what} {failed}")
+
+    def _pivoting_instead(self):
+        """PETSc's own LU does not pivot: on a zero pivot (a Jacobian far from definite) switch to MUMPS,
+        which does, for the rest of the run (collective: the error is raised on every rank together);
+        False if the solver is not PETSc's LU or MUMPS is not there."""
+        pc = self.ksp.getPC()
+        if pc.getType() != "lu" or pc.getFactorSolverType() != "petsc" or not PETSc.Sys.hasExternalPackage("mumps"):
+            return False
+        pc.reset()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        self.ksp.setOperators(self._A)
+        self.stats["pivoting_switches"] += 1
+        self._factor_pending = True
+        return True
 
     def filtered(self, error, a_dt):
         """(ξw/(aΔt) + d²E/dq²)⁻¹ ξw/(aΔt) e for an error estimate e of the owned nodes, (n_owned, d)
