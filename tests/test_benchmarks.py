@@ -118,6 +118,23 @@ def test_implicit_cost_quick(tmp_path):
     assert compiled["substitute_s"] > 0 and compiled["factorise_s"] > 0
 
 
+def test_pareto_quick(tmp_path):
+    """The front's interface: every point's errors split, the front non-dominated, the targets answered."""
+    path = tmp_path / "pareto.json"
+    bench("pareto.py", "--quick", "--json", str(path), "--png", str(tmp_path / "pareto.png"))
+    report = json.loads(path.read_text())
+    rows = report["rows"]
+    assert {"problem", "dim", "N", "integrator", "rtol", "dt", "L2_total", "L2_time", "L2_space", "wall_s"} <= set(rows[0])
+    assert {r["dim"] for r in rows} == {2, 3} and all(0 < r["L2_time"] < r["L2_space"] for r in rows)
+    for dim, front in report["front"].items():
+        points = [r for r in rows if r["dim"] == int(dim)]
+        for f in front:  # no point is better in both
+            assert not any(r["wall_s"] < f["wall_s"] and r["L2_total"] < f["L2_total"] for r in points)
+    best = report["targets"]["2"]["0.001"]["best"]
+    assert best is not None and best["L2_total"] <= 1e-3
+    assert (tmp_path / "pareto.png").stat().st_size > 10_000
+
+
 def test_surface_cost_quick(tmp_path):
     path = tmp_path / "surface.json"
     bench("surface_cost.py", "--quick", "--json", str(path))
