@@ -6,8 +6,9 @@ point is one configuration (N, integrator, a fixed Δt or a tolerance), run once
 of the same N and integrator, and measured by
 
 * ``L2_total``: the normalised L2 displacement error at t = 0.1 against the exact Bessel series;
-* ``L2_time``: against a run at the same N converged in time (Heun at an eighth of the explicit default
-  step in 2-D, a quarter in 3-D: second order, and not chosen by any controller);
+* ``L2_time``: against a run at the same N converged in time: SDIRK2 at the fixed Δt = 2.5·10⁻⁴ (second
+  order, 400 steps, not chosen by any controller); its own time error, estimated against Δt = 5·10⁻⁴ by
+  Richardson (a third of their difference), is reported as ``reference_time_error``;
 * ``L2_space``: that reference's own error against the series, the floor no step reaches at this N;
 * ``wall_s``: the stepping loop's seconds on one core (mesh, compilation and warm-up outside it).
 
@@ -47,7 +48,7 @@ PLAN = {
 }
 QUICK = {"explicit-euler": ("auto", "rtol=1e-3"), "sdirk2": (0.01, "rtol=1e-3")}
 TARGETS = (1e-3, 1e-4, 1e-5)
-REFERENCE_FRACTION = {2: 8, 3: 4}
+REFERENCE_DT = 2.5e-4  # SDIRK2's fixed step of the time reference (and twice it, for its own error)
 
 
 def problem_of(dim):
@@ -78,14 +79,18 @@ def run(N, dim, integrator, dt=None, rtol=None):
 
 
 def reference(N, dim):
-    """The time-converged run at N: (its displacement, its error against the series = the spatial error)."""
-    auto = explicit_dt(N, dim)
-    sim, problem = run(N, dim, "heun", dt=auto / REFERENCE_FRACTION[dim])
+    """The time-converged run at N: (its displacement, its error against the series = the spatial error, its
+    own time error estimated by Richardson against twice its step)."""
+    sim, problem = run(N, dim, "sdirk2", dt=REFERENCE_DT)
+    q = sim.system.network.q_owned.copy()
     l2, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
-    return sim.system.network.q_owned.copy(), l2
+    coarse, _ = run(N, dim, "sdirk2", dt=2 * REFERENCE_DT)
+    net = coarse.system.network
+    own = normalized_errors(net.q_owned, q, net.dA, problem.q_max, comm=net.comm)["L2"] / 3.0
+    return q, l2, own
 
 
-def point(N, dim, integrator, spec, auto, q_ref, l2_space):
+def point(N, dim, integrator, spec, auto, q_ref, l2_space, own):
     dt, rtol = spec_step(spec, auto)
     run(16 if dim == 3 else 32, dim, integrator, dt=dt if dt is None else min(dt, 0.01), rtol=rtol)  # warm-up
     sim, problem = run(N, dim, integrator, dt=dt, rtol=rtol)
@@ -94,7 +99,7 @@ def point(N, dim, integrator, spec, auto, q_ref, l2_space):
     l2, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
     return {"problem": "radial", "dim": dim, "N": N, "integrator": integrator, "rtol": rtol,
             "dt": None if rtol else sim.dt, "L2_total": l2, "L2_time": l2_time, "L2_space": l2_space,
-            "wall_s": sim.wall, "steps": sim.step_count}
+            "reference_time_error": own, "wall_s": sim.wall, "steps": sim.step_count}
 
 
 def front(rows):
@@ -186,11 +191,12 @@ def main(argv=None):
             check(N % 2 == 0 and 16 <= N <= (radial.MAX_N if dim == 2 else radial.MAX_N_3D), "grids",
                   "must be even and within the radial problem's range", N)
             auto = explicit_dt(N, dim)
-            q_ref, l2_space = reference(N, dim)
-            say(f"{dim}-D N = {N}: spatial error {l2_space:.3e} (Heun at dt/{REFERENCE_FRACTION[dim]})")
+            q_ref, l2_space, own = reference(N, dim)
+            say(f"{dim}-D N = {N}: spatial error {l2_space:.3e} (SDIRK2 at dt {REFERENCE_DT:g}, its own time error "
+                f"{own:.1e})")
             for integrator, specs in plan.items():
                 for spec in specs:
-                    r = point(N, dim, integrator, spec, auto, q_ref, l2_space)
+                    r = point(N, dim, integrator, spec, auto, q_ref, l2_space, own)
                     rows.append(r)
                     say(f"  {label(r)}: total {r['L2_total']:.3e}, time {r['L2_time']:.3e}, {r['steps']} steps, "
                         f"{r['wall_s']:.3f} s")
