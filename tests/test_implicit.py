@@ -66,7 +66,8 @@ def test_newton_solves_the_drag_equation():
 
 def test_a_zero_pivot_of_petscs_lu_switches_to_mumps():
     """On one rank the factorisation is PETSc's own LU, which does not pivot; a zero pivot (here the first
-    diagonal entry zeroed) switches the solver to MUMPS, which pivots, and the system is solved."""
+    diagonal entry zeroed, in the natural ordering) switches the solver to MUMPS, which pivots, and the
+    system is solved."""
     from petsc4py import PETSc
 
     if not PETSc.Sys.hasExternalPackage("mumps"):
@@ -74,7 +75,8 @@ def test_a_zero_pivot_of_petscs_lu_switches_to_mumps():
     net = Network(meshes.disk(MPI.COMM_WORLD, h=1.0 / 8))
     newton = NetworkNewton(net, HyperelasticForce(net, neo_hookean(1.0, 1.0)), drag=1.0)
     assert newton.ksp.getPC().getFactorSolverType() == "petsc"
-    newton._refactor(1.0)
+    newton.ksp.getPC().setFactorOrdering("natural")  # so that the zeroed entry is the first pivot, whatever
+    newton._refactor(1.0)                             # ordering PETSc's version would choose
     newton._A.setValue(0, 0, 0.0)
     newton._A.assemble()
     newton.ksp.setOperators(newton._A)
