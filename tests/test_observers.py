@@ -67,6 +67,26 @@ def test_with_dense_output_sampling_changes_no_step(integrator, rtol):
         assert np.abs(q - q_stop).max() <= 3 * rtol * scale, t
 
 
+def test_an_observer_between_steps_cannot_checkpoint(tmp_path):
+    """The state an observer is shown between two steps is not the run's: a checkpoint of it is refused in one
+    line (a restart from it would continue from a state no step reached)."""
+    from fem_poroib.errors import ParameterError
+
+    sim, _ = radial_setup(N=32, integrator="rkc2", rtol=1e-3, t_end=0.02)
+    refused = []
+
+    def keep(s):
+        try:
+            s.checkpoint(tmp_path / "c.npz")
+        except ParameterError as exc:
+            refused.append(str(exc))
+
+    sim.observe(keep, every=0.001)
+    sim.advance_to(0.02)
+    assert refused and all(r.startswith("checkpoint: an observer shown a state between two steps") for r in refused)
+    assert len(refused) == sim.dense.served
+
+
 def test_dense_output_is_cubic_hermite():
     """The interpolant reproduces a cubic exactly (values and slopes at both ends)."""
     from fem_poroib.stepping.dense import hermite

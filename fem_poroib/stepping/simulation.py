@@ -179,6 +179,9 @@ class Simulation:
     # --- checkpoints and failure --------------------------------------------------------------
     def checkpoint(self, path, **extra):
         """Write the whole state to ``path`` (collective): ``.npz`` gathered on rank 0, ``.ckpt`` per rank."""
+        check(self._dense_t is None, "checkpoint", "an observer shown a state between two steps (dense output) "
+              "cannot checkpoint it: the run's own state is at its step's end; observe by steps, or write the "
+              "checkpoint after advance_to", self._dense_t)
         return self.checkpoints.write(self, path, **extra)
 
     def restore(self, path, force=False):
