@@ -47,6 +47,8 @@ PLAN = {
     "sdirk2": (0.02, 0.01, 0.005, 0.0025, "rtol=1e-3", "rtol=1e-4", "rtol=1e-5"),
 }
 QUICK = {"explicit-euler": ("auto", "rtol=1e-3"), "sdirk2": (0.01, "rtol=1e-3")}
+QUICK_3D = {"explicit-euler": ("auto",), "sdirk2": (0.01,)}  # (3-D error control refactorises: seconds each)
+QUICK_REFERENCE_DT = 1e-3  # the quick form's time reference (it checks the interface, not the front)
 TARGETS = (1e-3, 1e-4, 1e-5)
 REFERENCE_DT = 2.5e-4  # SDIRK2's fixed step of the time reference (and twice it, for its own error)
 
@@ -78,13 +80,13 @@ def run(N, dim, integrator, dt=None, rtol=None):
     return sim, problem
 
 
-def reference(N, dim):
+def reference(N, dim, dt=REFERENCE_DT):
     """The time-converged run at N: (its displacement, its error against the series = the spatial error, its
-    own time error estimated by Richardson against twice its step)."""
-    sim, problem = run(N, dim, "sdirk2", dt=REFERENCE_DT)
+    own time error estimated by Richardson against twice its step ``dt``)."""
+    sim, problem = run(N, dim, "sdirk2", dt=dt)
     q = sim.system.network.q_owned.copy()
     l2, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
-    coarse, _ = run(N, dim, "sdirk2", dt=2 * REFERENCE_DT)
+    coarse, _ = run(N, dim, "sdirk2", dt=2 * dt)
     net = coarse.system.network
     own = normalized_errors(net.q_owned, q, net.dA, problem.q_max, comm=net.comm)["L2"] / 3.0
     return q, l2, own
@@ -179,7 +181,8 @@ def main(argv=None):
     parser.add_argument("--only", nargs="+", choices=sorted(PLAN), default=None, help="integrators")
     parser.add_argument("--json", default=None)
     parser.add_argument("--png", default=None)
-    parser.add_argument("--quick", action="store_true", help="2-D N = 32 and 3-D N = 16, two integrators (seconds)")
+    parser.add_argument("--quick", action="store_true", help="2-D N = 32 and 3-D N = 16, two integrators, a coarser "
+                        "time reference (seconds)")
     args = parser.parse_args(argv)
     say = printer()
     plan = {k: v for k, v in (QUICK if args.quick else PLAN).items() if args.only is None or k in args.only}
@@ -191,10 +194,12 @@ def main(argv=None):
             check(N % 2 == 0 and 16 <= N <= (radial.MAX_N if dim == 2 else radial.MAX_N_3D), "grids",
                   "must be even and within the radial problem's range", N)
             auto = explicit_dt(N, dim)
-            q_ref, l2_space, own = reference(N, dim)
-            say(f"{dim}-D N = {N}: spatial error {l2_space:.3e} (SDIRK2 at dt {REFERENCE_DT:g}, its own time error "
+            ref_dt = QUICK_REFERENCE_DT if args.quick else REFERENCE_DT
+            q_ref, l2_space, own = reference(N, dim, ref_dt)
+            say(f"{dim}-D N = {N}: spatial error {l2_space:.3e} (SDIRK2 at dt {ref_dt:g}, its own time error "
                 f"{own:.1e})")
-            for integrator, specs in plan.items():
+            here = {k: v for k, v in QUICK_3D.items() if k in plan} if args.quick and dim == 3 else plan
+            for integrator, specs in here.items():
                 for spec in specs:
                     r = point(N, dim, integrator, spec, auto, q_ref, l2_space, own)
                     rows.append(r)

@@ -46,8 +46,12 @@ def test_viscous_bleb_short(tmp_path):
 
 def test_per_point_viscous_bleb_is_steady_and_peaks_at_once(tmp_path):
     """Table 1 per point (the default): by 5 s the viscous bleb has stopped, the cell's jump has fallen
-    by 3-12% (paper: 8%), and the front-rear difference peaked within 0.2 s ("almost immediately")."""
-    s = summary_of(tmp_path, "--model", "viscous", "--t-end", "6", "--sample", "0.01")
+    by 3-12% (paper: 8%), and the front-rear difference peaked within 0.2 s ("almost immediately").
+    Stepped by rkc2 at rtol 1e-3 (257 steps; the samples between them from dense output) rather than the
+    scene's 120 000 forward-Euler steps, 27 s of the suite: its jump, -5.16%, is forward Euler's -5.3%
+    within the band asserted, and its tip 1.63 against 1.65 µm."""
+    s = summary_of(tmp_path, "--model", "viscous", "--t-end", "6", "--sample", "0.01", "--integrator", "rkc2",
+                   "--rtol", "1e-3")
     assert -12 < s["pressure_jump_change_percent"] < -3
     assert 0 <= s["tip_growth_um_per_s"] < 0.02 and s["tip_um"] > 1.0  # over 5-6 s
     assert s["peak_delay_s"] < 0.2 and s["leak_onset_s"] is None

@@ -140,6 +140,14 @@ def help_flags(kind, name):
     return frozenset(re.findall(r"(?<![\w-])--[A-Za-z][\w-]*", r.stdout)) | {"--help"}
 
 
+def _help_or_none(kind, name):
+    """help_flags, cached, or None where it fails (problems() then reports it, in order)."""
+    try:
+        return help_flags(kind, name)
+    except AssertionError:
+        return None
+
+
 @functools.lru_cache(maxsize=None)
 def make_targets():
     return frozenset(re.findall(r"^([A-Za-z][\w-]*)\s*:(?!=)", (ROOT / "Makefile").read_text(), flags=re.M))
@@ -192,6 +200,17 @@ def test_the_pages_hold_commands():
 
 
 def test_every_documented_flag_exists():
+    from concurrent.futures import ThreadPoolExecutor
+
+    wanted = set()  # each script's and subcommand's --help, two at a time (each a process importing dolfinx)
+    for _, _, command, _ in ALL:
+        what = target(command)
+        if what and what[0] == "script" and "/" in what[1] and (ROOT / what[1]).is_file():
+            wanted.add((what[0], what[1]))
+        elif what and what[0] not in ("make", "script") and (what[1] is None or re.match(r"^[a-z][\w-]*$", what[1])):
+            wanted.add((what[0], what[1]))
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(lambda kn: _help_or_none(*kn), sorted(wanted, key=str)))
     broken = problems(ALL)
     assert not broken, "commands in the docs that the code does not have:\n" + "\n".join(broken)
 
