@@ -122,17 +122,17 @@ def distance_to_curve(points, curve):
     return np.sqrt(((points[:, None, :] - nearest) ** 2).sum(axis=2)).min(axis=1)
 
 
+def half_segment(curve):
+    """Half the longest segment of the closed polyline ``curve``."""
+    return 0.5 * float(np.linalg.norm(np.roll(curve, -1, axis=0) - curve, axis=1).max())
+
+
 def far_from(points, curve, r):
     """Whether each point is at least ``r`` from the closed polyline ``curve``: the distance to the
-    nearest curve point decides, except within half the longest segment of r, where the segments do."""
-    from scipy.spatial import cKDTree
-
-    near_point, _ = cKDTree(curve).query(points)
-    half = 0.5 * float(np.linalg.norm(np.roll(curve, -1, axis=0) - curve, axis=1).max())
-    far = near_point >= r
-    unsure = np.flatnonzero(far & (near_point < r + half))
-    far[unsure] = _far_from_segments(np.ascontiguousarray(points[unsure]), np.ascontiguousarray(curve), r)
-    return far
+    nearest curve point decides, except within half the longest segment of r, where the segments do
+    (the compiled test of :meth:`Recorder.regions`, point by point)."""
+    return _far_each(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(curve, dtype=float), r,
+                     half_segment(curve))
 
 
 @numba.njit(cache=True)
@@ -150,7 +150,7 @@ def _inside(px, py, polygon):
 
 @numba.njit(cache=True)
 def _far(px, py, curve, r, half):
-    """Whether the point is at least r from the closed polyline (as far_from: the nearest vertex decides,
+    """Whether the point is at least r from the closed polyline (the nearest vertex decides,
     except within ``half``, half the longest segment, of r, where the segments do)."""
     M = curve.shape[0]
     nearest = np.inf
@@ -196,11 +196,10 @@ def _segment_within(px, py, curve, r):
 
 
 @numba.njit(cache=True)
-def _far_from_segments(points, curve, r):
-    """Whether each point is at least r from every segment of the closed polyline."""
-    out = np.ones(points.shape[0], dtype=np.bool_)
+def _far_each(points, curve, r, half):
+    out = np.empty(points.shape[0], dtype=np.bool_)
     for p in range(points.shape[0]):
-        out[p] = not _segment_within(points[p, 0], points[p, 1], curve, r)
+        out[p] = _far(points[p, 0], points[p, 1], curve, r, half)
     return out
 
 
@@ -257,7 +256,7 @@ class Recorder:
         both = np.concatenate([membrane, cortex])
         c = cortex.mean(axis=0)
         r_curves = np.linalg.norm(both - c, axis=1)
-        half_m, half_c = (0.5 * float(np.linalg.norm(np.roll(x, -1, axis=0) - x, axis=1).max()) for x in (membrane, cortex))
+        half_m, half_c = half_segment(membrane), half_segment(cortex)
         half = max(half_m, half_c)
         r = np.linalg.norm(self.nodes - c, axis=1)
         inner, outer = r < r_curves.min() - half - 2 * self.h, r > r_curves.max() + half + 2 * self.h
@@ -444,10 +443,8 @@ def main(argv=None):
     n_samples = max(1, round(t_end / args.sample))
     snap_at = {0} | {max(1, round(f * n_samples)) for f in (0.05, 0.25, 1.0)}  # t = 0, 1, 5, 20 s of a 20 s run
     with paraview_output(sim, built.structures, args.output) as output, sim.interruptible():
-        count = iter(range(n_samples + 1))
-
         def observe(sim):  # every sample time (between steps: read from the step's interpolant)
-            i = next(count)
+            i = round(sim.t / t_end * n_samples)  # the sample's number
             u, p = recorder.sample(sim.t)
             if i in snap_at:
                 recorder.snapshot(sim.t, p)

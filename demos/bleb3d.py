@@ -269,10 +269,8 @@ def main(argv=None):
         + f"; {sim.integrator.label()}, N = {built.scene.fluid.N}, to t = {t_end:g} s")
     wall0 = time.perf_counter()
     with paraview_output(sim, built.structures, args.output) as output, sim.interruptible():
-        count = iter(range(n + 1))
-
         def observe(sim):  # every sample time (between steps: read from the step's interpolant)
-            i = next(count)
+            i = round(sim.t / t_end * n)  # the sample's number
             u, p = recorder.sample(sim.t, section=i in (0, n // 5, n))
             if output:
                 output.write(sim.t, (u, p))

@@ -246,10 +246,8 @@ def main(argv=None):
             snapshots.append((round(t, 6), X, M))
 
     with paraview_output(sim, built.structures, args.output) as output:
-        count = iter(range(n_samples + 1))
-
         def observe(sim):  # every sample time (between steps: read from the step's interpolant)
-            i = next(count)
+            i = round(sim.t / t_end * n_samples)  # the sample's number
             if i > 0:
                 recorder.sample(sim.t)
             if i == 0 or i in snap_at:

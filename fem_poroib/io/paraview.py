@@ -581,15 +581,13 @@ class GridVTK(_Collection):
             self.cut = [a for a in range(grid.dim) if any(bl[a] != (0, N) for bl in blocks)]
             self.neighbours = {}  # cut axis → (the rank before me, the rank after me) along it
 
-            def holder(a, start):
-                return next(r for r, bl in enumerate(blocks) if bl[a][0] == start
+            def beside(a, end, plane):  # the rank whose block's start (end 0) or stop (1) is plane along a
+                return next(r for r, bl in enumerate(blocks) if bl[a][end] % N == plane
                             and all(bl[b] == self.bounds[b] for b in range(grid.dim) if b != a))
 
             for a in self.cut:
                 lo, hi = self.bounds[a]
-                before = next(r for r, bl in enumerate(blocks) if bl[a][1] % N == lo
-                              and all(bl[b] == self.bounds[b] for b in range(grid.dim) if b != a))
-                self.neighbours[a] = (before, holder(a, hi % N))
+                self.neighbours[a] = (beside(a, 1, lo), beside(a, 0, hi % N))
 
     def _image(self, fields, ranges):
         """The XML of one ImageData file holding ``fields`` (name → array [c, i, j(, k)] or [i, j(, k)]) on

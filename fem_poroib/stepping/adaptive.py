@@ -264,7 +264,7 @@ class AdaptiveStepper:
             problem = "NaN/Inf in the error estimate"
         return err, problem
 
-    def accept(self, dt, err, end, clipped, t=None, start=None):
+    def accept(self, dt, err, end, clipped, t, start):
         """Take the step (from ``t``, begun with the velocities ``start`` if known): the next proposal (a
         step cut short at a stop keeps the proposal it had).
 

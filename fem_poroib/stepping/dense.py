@@ -34,9 +34,10 @@ def hermite(theta, h, y0, f0, y1, f1, out=None):
     t3 = t2 * theta
     a0, b0 = 1.0 - 3.0 * t2 + 2.0 * t3, (theta - 2.0 * t2 + t3) * h
     a1, b1 = 3.0 * t2 - 2.0 * t3, (t3 - t2) * h
+    value = a0 * y0 + b0 * f0 + a1 * y1 + b1 * f1
     if out is None:
-        return a0 * y0 + b0 * f0 + a1 * y1 + b1 * f1
-    out[...] = a0 * y0 + b0 * f0 + a1 * y1 + b1 * f1
+        return value
+    out[...] = value
     return out
 
 
@@ -48,20 +49,18 @@ class DenseOutput:
         self.served = 0  # observer times served from an interpolant
         self.evaluations = 0  # velocity evaluations made for the slopes (those the steps did not have)
 
-    def due(self, t0, t1):
-        """True if an observer by time is due strictly inside the step (t0, t1)."""
-        return self.sim.observers.next_time(t0) < t1 - self._tiny(t1 - t0)
+    def due(self):
+        """True if an observer by time is due strictly inside the step accepted last, (t₀, t₀ + Δt)."""
+        t0, h, _, _ = self.sim.control.adaptive.last_step
+        return self.sim.observers.next_time(t0) < t0 + h - 1e-9 * h
 
-    @staticmethod
-    def _tiny(h):
-        return 1e-9 * h
-
-    def serve(self, t0, t1):
-        """Call every observer due in (t0, t1) with the interpolated state; put the state at t1 back."""
+    def serve(self):
+        """Call every observer due inside the step accepted last with the interpolated state; put the state
+        at the step's end back."""
         sim = self.sim
         system, stepper = sim.system, sim.control.adaptive
-        step_t0, h, f0, f1 = stepper.last_step
-        assert abs(step_t0 - t0) <= self._tiny(h) + 1e-15 and h > 0, (step_t0, t0, h)
+        t0, h, f0, f1 = stepper.last_step
+        t1 = t0 + h  # the run's time after the step (the controller moved its clock's origin there)
         clock = system.clock
         now = system.copy_state()
         y1 = [x.copy() for x in system.owned_states()]
@@ -80,7 +79,7 @@ class DenseOutput:
         try:
             while True:
                 t = sim.observers.next_time(t0)
-                if t >= t1 - self._tiny(h):
+                if t >= t1 - 1e-9 * h:
                     break
                 theta = (t - t0) / h
                 for x, a, fa, b, fb in zip(system.owned_states(), y0, f0, y1, f1):

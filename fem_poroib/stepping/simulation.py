@@ -125,7 +125,6 @@ class Simulation:
         False if it did not step because Δt changed."""
         t = self.control.time(self.step_count)
         self.system.clock.t = t
-        t_before = t
         try:
             if not self.control.take_step(self.step_count, t, dt, t_stop, self._check_unchecked, stop_if_dt_changes):
                 return False  # advance_to recounts the steps left with the new dt
@@ -140,12 +139,12 @@ class Simulation:
         self.steps_run += 1
         checkpoint_due = self.checkpoints.due(self.step_count, self.t)
         observed = self.observers.steps_due(self.step_count)
-        dense = self.dense is not None and self.dense.due(t_before, self.t)
+        dense = self.dense is not None and self.dense.due()
         signum = self.interrupts.agreed(self.step_count)
         if self.guard.due(self.step_count) or last or checkpoint_due or observed or dense or signum:
             self._check()  # nothing unchecked is ever written, observed or handed back
         if dense:
-            self.dense.serve(t_before, self.t)
+            self.dense.serve()
         if checkpoint_due:
             with self.stopwatch.paused():
                 self.checkpoint(self.checkpoints.path)
