@@ -14,7 +14,9 @@ of the same N and integrator, and measured by
 
 The **front** is the set of points that no other point beats in both total error and wall time.  The
 table gives, for each target total error, the cheapest point found and the runner-up from another
-configuration family (another integrator or N).  The figure: total error against wall time, a colour
+configuration family (another integrator or N); a point meets a target only if its total error and both
+its parts are within it, so that a total made small by its time error cancelling its spatial error
+(flagged ``cancels``, drawn with a cross) is never recommended.  The figure: total error against wall time, a colour
 per N, a marker per integrator, the front drawn; and per N, the time error against wall time with the
 spatial floor as a line.
 
@@ -101,11 +103,25 @@ def point(N, dim, integrator, spec, auto, q_ref, l2_space, own):
     l2, _ = radial.errors(sim, problem, RadialExact(problem), sim.t)
     return {"problem": "radial", "dim": dim, "N": N, "integrator": integrator, "rtol": rtol,
             "dt": None if rtol else sim.dt, "L2_total": l2, "L2_time": l2_time, "L2_space": l2_space,
-            "reference_time_error": own, "wall_s": sim.wall, "steps": sim.step_count}
+            "reference_time_error": own, "wall_s": sim.wall, "steps": sim.step_count,
+            "cancels": cancels(l2, l2_time, l2_space)}
+
+
+def cancels(total, time, space):
+    """Whether the total error is below half its larger part: the time error cancelling the spatial one
+    (or the reverse), a point that would look better than its parts on a finer look at it."""
+    return total < 0.5 * max(time, space)
+
+
+def meets(r, target):
+    """A point meets a target when its total error and both its parts are within it: a total that is
+    small only because its parts cancel does not count."""
+    return max(r["L2_total"], r["L2_time"], r["L2_space"]) <= target
 
 
 def front(rows):
-    """The points no other point beats in both total error and wall time, by increasing wall time."""
+    """The points no other point beats in both total error and wall time, by increasing wall time (the
+    caller leaves out the points whose parts cancel)."""
     out = []
     for r in sorted(rows, key=lambda r: (r["wall_s"], r["L2_total"])):
         if not out or r["L2_total"] < out[-1]["L2_total"]:
@@ -120,7 +136,7 @@ def label(r):
 
 def cheapest(rows, target):
     """(the cheapest point within ``target``, the cheapest of another integrator or N), either None."""
-    ok = sorted((r for r in rows if r["L2_total"] <= target), key=lambda r: r["wall_s"])
+    ok = sorted((r for r in rows if meets(r, target)), key=lambda r: r["wall_s"])
     if not ok:
         return None, None
     best = ok[0]
@@ -145,6 +161,8 @@ def plot(rows, fronts, path):
         for r in sel:
             ax.loglog(r["wall_s"], r["L2_total"], markers.get(r["integrator"], "x"), color=colours[r["N"]],
                       mfc="none" if r["rtol"] else colours[r["N"]])
+            if r["cancels"]:
+                ax.loglog(r["wall_s"], r["L2_total"], "kx", ms=9)
         f = fronts[dim]
         ax.loglog([r["wall_s"] for r in f], [r["L2_total"] for r in f], "k-", lw=1, drawstyle="steps-post",
                   label="front")
@@ -153,6 +171,7 @@ def plot(rows, fronts, path):
         for name, m in markers.items():
             ax.plot([], [], m, color="gray", label=name)
         ax.plot([], [], "o", color="gray", mfc="none", label="open: error-controlled")
+        ax.plot([], [], "kx", label="parts cancel")
         ax.set(xlabel="wall s (one core)", ylabel="total L2 error", title=f"{dim}-D radial relaxation")
         ax.legend(fontsize=6, ncol=2)
         for i, N in enumerate(grids[:4]):
@@ -204,17 +223,18 @@ def main(argv=None):
                     r = point(N, dim, integrator, spec, auto, q_ref, l2_space, own)
                     rows.append(r)
                     say(f"  {label(r)}: total {r['L2_total']:.3e}, time {r['L2_time']:.3e}, {r['steps']} steps, "
-                        f"{r['wall_s']:.3f} s")
+                        f"{r['wall_s']:.3f} s" + (" (its parts cancel)" if r["cancels"] else ""))
         sel = [r for r in rows if r["dim"] == dim]
-        fronts[dim] = front(sel)
+        fronts[dim] = front([r for r in sel if not r["cancels"]])
         table[dim] = {}
         for target in TARGETS:
             best, other = cheapest(sel, target)
             table[dim][f"{target:g}"] = {"best": best, "runner_up": other}
             say(f"{dim}-D, total error <= {target:g}: " + (f"{label(best)} in {best['wall_s']:.3f} s" if best else
                 "not reached") + (f"; runner-up {label(other)} in {other['wall_s']:.3f} s" if other else ""))
-        reached = min(r["L2_total"] for r in sel)
-        say(f"{dim}-D: the smallest total error reached {reached:.3e}; the front has {len(fronts[dim])} points")
+        reached = min(max(r["L2_total"], r["L2_time"], r["L2_space"]) for r in sel)
+        say(f"{dim}-D: the smallest error reached with no cancellation {reached:.3e}; the front has "
+            f"{len(fronts[dim])} points")
     if args.json:
         save_json_atomic(args.json, {"t_end": T_END, "rows": rows, "front": {str(d): f for d, f in fronts.items()},
                                      "targets": {str(d): t for d, t in table.items()}})

@@ -6,6 +6,8 @@ from pathlib import Path
 
 from helpers import launch
 
+from fem_poroib.cli import load_script
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -127,12 +129,23 @@ def test_pareto_quick(tmp_path):
     assert {"problem", "dim", "N", "integrator", "rtol", "dt", "L2_total", "L2_time", "L2_space", "wall_s"} <= set(rows[0])
     assert {r["dim"] for r in rows} == {2, 3} and all(0 < r["L2_time"] < r["L2_space"] for r in rows)
     for dim, front in report["front"].items():
-        points = [r for r in rows if r["dim"] == int(dim)]
-        for f in front:  # no point is better in both
+        points = [r for r in rows if r["dim"] == int(dim) and not r["cancels"]]
+        for f in front:  # no point whose parts do not cancel is better in both
             assert not any(r["wall_s"] < f["wall_s"] and r["L2_total"] < f["L2_total"] for r in points)
     best = report["targets"]["2"]["0.001"]["best"]
-    assert best is not None and best["L2_total"] <= 1e-3
+    assert best is not None and max(best["L2_total"], best["L2_time"], best["L2_space"]) <= 1e-3
     assert (tmp_path / "pareto.png").stat().st_size > 10_000
+
+
+def test_pareto_cancellation_is_not_recommended():
+    """A total below its parts (the time error cancelling the spatial one) is flagged and meets no target its
+    parts miss: the measured forward-Euler point at N = 128 (total 9.7e-6 from parts 3.5e-5 and 3.4e-5)."""
+    pareto = load_script(ROOT / "benchmarks" / "pareto.py")
+    row = {"L2_total": 9.7e-6, "L2_time": 3.5e-5, "L2_space": 3.36e-5, "wall_s": 3.5, "integrator": "heun", "N": 128}
+    assert pareto.cancels(row["L2_total"], row["L2_time"], row["L2_space"])
+    assert not pareto.meets(row, 1e-5) and pareto.meets(row, 1e-4)
+    assert not pareto.cancels(4.0e-5, 1.0e-5, 3.4e-5)  # parts adding up, none cancelling
+    assert pareto.cheapest([row], 1e-5) == (None, None)
 
 
 def test_surface_cost_quick(tmp_path):
