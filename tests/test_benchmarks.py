@@ -4,6 +4,8 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
 from helpers import launch
 
 from fem_poroib.cli import load_script
@@ -146,6 +148,46 @@ def test_pareto_cancellation_is_not_recommended():
     assert not pareto.meets(row, 1e-5) and pareto.meets(row, 1e-4)
     assert not pareto.cancels(4.0e-5, 1.0e-5, 3.4e-5)  # parts adding up, none cancelling
     assert pareto.cheapest([row], 1e-5) == (None, None)
+
+
+def test_ib2d_case_quick(tmp_path):
+    """The case written for IB2d is fem_poroib's spring network in IB2d's terms: IB2d's spring formula times
+    its ds gives the spring model's nodal forces, its poroelastic velocity f/(mu alpha) gives F/(xi dA)."""
+    path = tmp_path / "ib2d.json"
+    bench("ib2d.py", "--quick", "--json", str(path))
+    (case,) = json.loads(path.read_text())["cases"]
+    assert case["N"] == 32 and case["springs"] > 2 * case["points"]
+    assert case["force_difference"] < 1e-9 and case["drag_difference"] < 1e-9  # rounding of L - RL at strain 1e-4
+    assert case["files"] == ["disk.poroelastic", "disk.spring", "disk.vertex", "input2d"]
+
+
+def test_scene_accuracy_quick(tmp_path):
+    path = tmp_path / "scenes.json"
+    bench("scene_accuracy.py", "--quick", "--json", str(path))
+    report = json.loads(path.read_text())
+    rows = report["rows"]
+    assert {"scene", "observable", "resolution", "rtol", "value", "reference", "error", "wall_s"} <= set(rows[0])
+    assert {r["observable"] for r in rows} == {"pressure_jump_change_percent", "tip_um", "peak_time_s"}
+    for r in rows:  # the reference is the tightest tolerance; every error is measured against it
+        assert r["is_reference"] == (r["rtol"] == 1e-3) and math.isclose(r["error"], abs(r["value"] - r["reference"])
+                                                                        / abs(r["reference"]))
+    assert report["needs"]["bleb"]["tip_um"]["0.01"]["why"]  # one resolution: the reference cannot tell
+
+
+def test_scene_accuracy_reference_and_needs():
+    """The reference is the finest resolution's tightest tolerance; a need is answered only where the
+    reference's own change from the next-coarser resolution is below it; the peak is refined by a parabola."""
+    study = load_script(ROOT / "benchmarks" / "scene_accuracy.py")
+    runs = {("coarse", 1e-2): {"values": {"x": 1.05}, "wall_s": 1.0, "steps": 10},
+            ("coarse", 1e-3): {"values": {"x": 1.02}, "wall_s": 2.0, "steps": 20},
+            ("fine", 1e-3): {"values": {"x": 1.0}, "wall_s": 9.0, "steps": 40}}
+    rows, refs = study.rows_of("demo", runs, ["coarse", "fine"])
+    assert refs["x"]["value"] == 1.0 and math.isclose(refs["x"]["reference_change"], 0.02)
+    answer = study.needs(rows, refs, ("coarse", 1e-2))
+    assert math.isclose(answer["x"]["scene"]["error"], 0.05)
+    assert answer["x"]["0.01"]["cheapest"] is None and "cannot tell" in answer["x"]["0.01"]["why"]  # 2% > 1%
+    t = np.linspace(0, 1, 11)
+    assert math.isclose(study.peak_time(t, -(1 - (t - 0.43) ** 2)), 0.43)  # a parabola's peak, between samples
 
 
 def test_surface_cost_quick(tmp_path):

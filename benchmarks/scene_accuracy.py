@@ -1,0 +1,227 @@
+"""The scenes' observables against converged references, over resolution and tolerance, against wall time.
+
+For the blebbing cell (`demos/bleb.py --model poroelastic`, Table 1 per point, 20 s) the observables are
+the pressure jump's change over the run (%), the bleb's tip height above its neck at the end (µm) and
+the time of the front−rear pressure difference's peak (s; the sampled peak refined by the parabola
+through it and its two neighbours, so that its error is not the 0.01 s sample spacing). For the
+crawling cell (`demos/crawl.py --model poroelastic`, two periods) it is the speed over the two periods.
+
+Each configuration is one run of the demo in a process of its own, one after the other, its
+``wall_s`` the demo's stepping loop (samples included, mesh and compilation not).  The configurations:
+
+* **the bleb** at three resolutions, each the one before with twice the points on the membrane, the
+  cortex and the cytoskeleton's boundary and twice the grid points along each axis (the scene's 267 and
+  64², then 534 and 128², 1068 and 256²), and at the error-controlled scheme's tolerances;
+* **the crawl** at the scene's tolerances and tighter, on finer grids (96², 128²) with the scene's mesh,
+  and on the mesh of half the edge (4.685 µm) with the active tension per link halved, which keeps the
+  active stress (a line of the network is crossed by twice as many links).
+
+The **reference** of an observable is its value at the finest resolution run at the tightest tolerance
+run there.  How converged it is, is told by ``reference_change``: the change of the observable from the
+next-coarser resolution to the reference's (the reference's own error is about a third of it if the
+error falls as h², all of it if as h).  Each row's ``error`` is |value − reference| / |reference|; a
+need (the cheapest configuration within 1%, within 0.1%) is only stated where ``reference_change``
+is below it, else it says that the reference cannot tell.
+
+    .venv/bin/python benchmarks/scene_accuracy.py --json out/scene_accuracy/scene_accuracy.json --png out/scene_accuracy/scene_accuracy.png
+    .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 2
+    .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
+"""
+
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from demo_runs import run_demo  # noqa: E402  (it puts the package on sys.path)
+from fem_poroib.cli import ArgumentParser, printer, run_main  # noqa: E402
+from fem_poroib.errors import check  # noqa: E402
+from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
+
+NEEDS = (1e-2, 1e-3)
+BLEB_LEVELS = ((267, 64), (534, 128), (1068, 256))  # (points on each curve and the network's boundary, grid N)
+BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,)}  # per level; the scene's is 1e-2
+BLEB_SCENE = (0, 1e-2)
+CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 µm, 64², rtol 4e-4
+    ("64², edge 9.37", (), 4e-3), ("64², edge 9.37", (), 1e-3), ("64², edge 9.37", (), 4e-4),
+    ("64², edge 9.37", (), 1e-4),
+    ("96², edge 9.37", ("fluid.N=96",), 4e-4), ("128², edge 9.37", ("fluid.N=128",), 4e-4),
+    ("64², edge 4.685, A/2", ("networks.cytoskeleton.h=4.685",
+                              "networks.cytoskeleton.active={ A = 750.0, wavelength = 1200.0, period = 100.0 }"), 4e-4),
+)
+CRAWL_SCENE = ("64², edge 9.37", 4e-4)
+# a resolution's order from coarse to fine, for the crawl (the reference is the last one run)
+CRAWL_ORDER = ("64², edge 9.37", "96², edge 9.37", "128², edge 9.37", "64², edge 4.685, A/2")
+
+
+def peak_time(t, y):
+    """The time of |y|'s largest sample refined by the parabola through it and its neighbours."""
+    t, y = np.asarray(t), np.abs(np.asarray(y))
+    k = int(np.argmax(y))
+    if k == 0 or k == len(y) - 1:
+        return float(t[k])
+    a, b, c = y[k - 1], y[k], y[k + 1]
+    curvature = a - 2 * b + c
+    shift = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
+    return float(t[k] + shift * (t[k + 1] - t[k - 1]) / 2)
+
+
+def bleb_run(level, rtol, t_end, folder, sample):
+    points, N = BLEB_LEVELS[level]
+    sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
+            f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
+    s = run_demo("bleb.py", ["--model", "poroelastic", "--t-end", repr(t_end), "--sample", repr(sample), "--rtol",
+                             repr(rtol), "--progress", "0", "--out", folder, *[f"--set={x}" for x in sets]],
+                 Path(folder) / f"bleb_{level}_{rtol:g}.json")
+    label = f"{points} points, {N}²"
+    if s is None:
+        return label, None
+    h = s["history"]
+    return label, {"wall_s": s["wall_s"], "steps": s["steps"],
+                   "values": {"pressure_jump_change_percent": s["pressure_jump_change_percent"],
+                              "tip_um": s["tip_um"], "peak_time_s": peak_time(h["t"], h["pressure_drop"])}}
+
+
+def crawl_run(sets, rtol, periods, folder, index):
+    s = run_demo("crawl.py", ["--model", "poroelastic", "--periods", repr(periods), "--rtol", repr(rtol), "--progress",
+                              "0", "--out", folder, *[f"--set={x}" for x in sets]], Path(folder) / f"crawl_{index}.json")
+    if s is None:
+        return None
+    return {"wall_s": s["wall_s"], "steps": s["steps"], "values": {"speed_um_per_s": s["speed_um_per_s"]}}
+
+
+def rows_of(scene, runs, order):
+    """The JSON rows of one scene: ``runs`` maps (resolution, rtol) to a run; the reference is the finest
+    resolution's tightest tolerance, and ``reference_change`` its change from the next-coarser resolution
+    (at that resolution's tightest tolerance)."""
+    done = [r for r in order if any(k[0] == r for k in runs)]
+    tightest = {r: min(k[1] for k in runs if k[0] == r) for r in done}
+    finest = done[-1]
+    ref_run = runs[finest, tightest[finest]]
+    coarser = runs[done[-2], tightest[done[-2]]] if len(done) > 1 else None
+    rows, references = [], {}
+    for name, ref in ref_run["values"].items():
+        change = abs(coarser["values"][name] - ref) / abs(ref) if coarser else None
+        references[name] = {"value": ref, "resolution": finest, "rtol": tightest[finest],
+                            "reference_change": change}
+        for (res, rtol), run in runs.items():
+            v = run["values"][name]
+            rows.append({"scene": scene, "observable": name, "resolution": res, "rtol": rtol, "value": v,
+                         "reference": ref, "error": abs(v - ref) / abs(ref), "wall_s": run["wall_s"],
+                         "steps": run["steps"], "is_reference": (res, rtol) == (finest, tightest[finest])})
+    return rows, references
+
+
+def needs(rows, references, scene_config):
+    """Per observable and need: the cheapest configuration within it (not the reference itself), or why not."""
+    out = {}
+    for name, ref in references.items():
+        mine = [r for r in rows if r["observable"] == name]
+        shipped = next(r for r in mine if (r["resolution"], r["rtol"]) == scene_config)
+        out[name] = {"scene": {"error": shipped["error"], "wall_s": shipped["wall_s"]}}
+        for need in NEEDS:
+            if ref["reference_change"] is None or ref["reference_change"] >= need:
+                out[name][f"{need:g}"] = {"cheapest": None, "why": f"the reference itself changed "
+                                          f"{ref['reference_change'] if ref['reference_change'] is not None else float('nan'):.2%} "
+                                          "from the next-coarser resolution: it cannot tell errors this small"}
+                continue
+            ok = sorted((r for r in mine if r["error"] <= need and not r["is_reference"]), key=lambda r: r["wall_s"])
+            out[name][f"{need:g}"] = {"cheapest": ok[0] if ok else None,
+                                      "why": None if ok else "no configuration but the reference reaches it"}
+    return out
+
+
+def plot(rows, references, path):
+    import matplotlib  # only where a figure is asked for
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [(s, o) for s in ("bleb", "crawl") for o in references.get(s, {})]
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
+    for ax, (scene, name) in zip(axes[0], names):
+        mine = [r for r in rows if r["scene"] == scene and r["observable"] == name and not r["is_reference"]]
+        resolutions = list(dict.fromkeys(r["resolution"] for r in mine))
+        for i, res in enumerate(resolutions):
+            sel = sorted((r for r in mine if r["resolution"] == res), key=lambda r: r["wall_s"])
+            ax.loglog([r["wall_s"] for r in sel], [max(r["error"], 1e-7) for r in sel], "os^Dv"[i % 5] + "-",
+                      label=res)
+            for r in sel:
+                ax.annotate(f"{r['rtol']:g}", (r["wall_s"], max(r["error"], 1e-7)), fontsize=6,
+                            textcoords="offset points", xytext=(3, 3))
+        for need in NEEDS:
+            ax.axhline(need, color="gray", ls=":", lw=1)
+        change = references[scene][name]["reference_change"]
+        if change is not None:
+            ax.axhline(change, color="k", ls="--", lw=1, label="reference's own change")
+        ax.set(xlabel="wall s (one core)", ylabel="relative error", title=f"{scene}: {name}")
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    save_figure_atomic(fig, path)
+
+
+def main(argv=None):
+    parser = ArgumentParser(prog="scene_accuracy.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", nargs="+", choices=("bleb", "crawl"), default=["bleb", "crawl"])
+    parser.add_argument("--levels", type=int, choices=(2, 3), default=3, help="the bleb's resolutions (default 3)")
+    parser.add_argument("--json", default=None)
+    parser.add_argument("--png", default=None)
+    parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
+                        "tolerances (the interface, not the study)")
+    args = parser.parse_args(argv)
+    say = printer()
+    rows, references, answers = [], {}, {}
+    with tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_") as folder:
+        if "bleb" in args.scenes:
+            t_end, sample = (0.1, 0.01) if args.quick else (20.0, 0.01)
+            plan = {0: (1e-2, 1e-3)} if args.quick else {k: v for k, v in BLEB_RTOLS.items() if k < args.levels}
+            runs, order = {}, []
+            for level, rtols in plan.items():
+                for rtol in rtols:
+                    label, run = bleb_run(level, rtol, t_end, folder, sample)
+                    check(run is not None, "bleb", "a run stopped unstable", (label, rtol))
+                    runs[label, rtol] = run
+                    order += [label] if label not in order else []
+                    say(f"bleb {label}, rtol {rtol:g}: " + ", ".join(f"{k} {v:.6g}" for k, v in run["values"].items())
+                        + f"; {run['steps']} steps, {run['wall_s']:.1f} s")
+            scene_config = (order[BLEB_SCENE[0]], BLEB_SCENE[1])
+            r, references["bleb"] = rows_of("bleb", runs, order)
+            rows += r
+            answers["bleb"] = needs(r, references["bleb"], scene_config)
+        if "crawl" in args.scenes and not args.quick:
+            runs = {}
+            for index, (label, sets, rtol) in enumerate(CRAWL_RUNS):
+                run = crawl_run(sets, rtol, 2.0, folder, index)
+                check(run is not None, "crawl", "a run stopped unstable", (label, rtol))
+                runs[label, rtol] = run
+                say(f"crawl {label}, rtol {rtol:g}: speed {run['values']['speed_um_per_s']:.6g} µm/s; "
+                    f"{run['steps']} steps, {run['wall_s']:.1f} s")
+            r, references["crawl"] = rows_of("crawl", runs, CRAWL_ORDER)
+            rows += r
+            answers["crawl"] = needs(r, references["crawl"], CRAWL_SCENE)
+    for scene, per in answers.items():
+        for name, ans in per.items():
+            ref = references[scene][name]
+            say(f"{scene} {name}: reference {ref['value']:.6g} ({ref['resolution']}, rtol {ref['rtol']:g}; "
+                + (f"{ref['reference_change']:.2%} from the next-coarser resolution" if ref["reference_change"]
+                   is not None else "one resolution only") + f"); the scene's error {ans['scene']['error']:.2%} in "
+                f"{ans['scene']['wall_s']:.1f} s")
+            for need in NEEDS:
+                a = ans[f"{need:g}"]
+                c = a["cheapest"]
+                say(f"  within {need:.1%}: " + (f"{c['resolution']}, rtol {c['rtol']:g}: {c['error']:.2%} in "
+                                                  f"{c['wall_s']:.1f} s" if c else a["why"]))
+    if args.json:
+        save_json_atomic(args.json, {"rows": rows, "references": references, "needs": answers})
+        say(f"wrote {args.json}")
+    if args.png:
+        plot(rows, references, args.png)
+        say(f"wrote {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
