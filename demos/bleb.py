@@ -103,6 +103,7 @@ def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_
 
 # +
 LEAK = 0.5  # % of the membrane's area lost that marks the onset of leak
+ANCHOR_MOVE = 0.25  # grid spacings a curve moves before the pressure regions are found afresh
 STEADY_OVER = 1.0  # s: the tip's growth rate at the end is measured over this last stretch
 
 
@@ -196,6 +197,24 @@ def _segment_within(px, py, curve, r):
 
 
 @numba.njit(cache=True)
+def _distances(points, curve):
+    """The distance from each point to the closed polyline (distance_to_curve's arithmetic, compiled)."""
+    M = curve.shape[0]
+    out = np.empty(points.shape[0])
+    for p in range(points.shape[0]):
+        px, py = points[p, 0], points[p, 1]
+        best = np.inf
+        for m in range(M):
+            ax, ay = curve[m, 0], curve[m, 1]
+            abx, aby = curve[(m + 1) % M, 0] - ax, curve[(m + 1) % M, 1] - ay
+            t = min(max(((px - ax) * abx + (py - ay) * aby) / (abx * abx + aby * aby), 0.0), 1.0)
+            dx, dy = px - (ax + t * abx), py - (ay + t * aby)
+            best = min(best, dx * dx + dy * dy)
+        out[p] = math.sqrt(best)
+    return out
+
+
+@numba.njit(cache=True)
 def _far_each(points, curve, r, half):
     out = np.empty(points.shape[0], dtype=np.bool_)
     for p in range(points.shape[0]):
@@ -233,12 +252,15 @@ class Recorder:
         self.h = grid.h
         self.nodes = np.stack([c.ravel() for c in grid.coordinates(mesh=True)], axis=1)
         self.free, self.neck = cut_of(built)
+        self.chain = np.concatenate([[self.neck[0]], self.free, [self.neck[1]]])  # the free points and the neck's
         self.probe = Transfer(grid, system.fluid.transfer.kernel)
         self.probe.set_points(np.array([self.center + [PROBE, 0.0], self.center - [PROBE, 0.0]]))
         self.area0 = self.membrane.enclosed_area()
         self.cortex_area0 = self.cortex.enclosed_area()
         self.rows = []
         self.snapshots = []  # (t, pressure, {curve: points}) for the figure
+        self._anchor = None  # the regions and the nodes' distances to the curves where they were found in full
+        self.anchors = 0
 
     def snapshot(self, t, p):
         curves = {name: self.built.structures[name].X.copy() for name in ("membrane", "cortex")}
@@ -247,11 +269,45 @@ class Recorder:
     def regions(self):
         """Grid nodes inside the cortex and outside the membrane, each at least 2h from both curves.
 
-        Only the nodes of the annulus about the centre that holds both curves (widened by 2h and half
-        the longest segment: no point of a segment lies further in or out) are tested point by point;
-        inside the annulus's inner circle every node is inside both curves and far from them (the
-        circle holds no curve and its centre is inside the cortex), outside its outer circle every
-        node is outside both and far.  The result is that of testing every node."""
+        A node's regions change only where its distance to a curve crosses 2h (or 0: its side of the
+        curve), and a node's distance to a polyline changes by no more than the farthest vertex has
+        moved (every point of a segment moves by at most what its ends move).  So the regions are found
+        in full at an *anchor* (with every node's distance to each curve), and at a later sample only
+        the nodes within the curve's largest move of the 2h shell are tested again; once a curve has
+        moved ``ANCHOR_MOVE`` h from the anchor, a new one is taken.  The result is that of testing
+        every node (tested)."""
+        membrane, cortex = self.membrane.X, self.cortex.X
+        a = self._anchor
+        if a is not None:
+            moved_m = float(np.sqrt(((membrane - a["membrane"]) ** 2).sum(axis=1).max()))
+            moved_c = float(np.sqrt(((cortex - a["cortex"]) ** 2).sum(axis=1).max()))
+            if max(moved_m, moved_c) <= ANCHOR_MOVE * self.h:
+                slack = 1e-9 * self.h  # the distances' and the tests' rounding
+                again = np.flatnonzero((np.abs(a["d_membrane"] - 2 * self.h) <= moved_m + slack)
+                                       | (np.abs(a["d_cortex"] - 2 * self.h) <= moved_c + slack))
+                inside, outside = a["inside"].copy(), a["outside"].copy()
+                if again.size:
+                    inside[again], outside[again] = _band_regions(np.ascontiguousarray(self.nodes[again]), membrane,
+                                                                  cortex, 2 * self.h, half_segment(membrane),
+                                                                  half_segment(cortex))
+                return inside, outside
+        inside, outside, band, bound = self.regions_in_annulus(bounds=True)
+        d_membrane, d_cortex = bound.copy(), bound  # off the annulus: a lower bound, above 2h, of both distances
+        nodes = np.ascontiguousarray(self.nodes[band])
+        d_membrane[band], d_cortex[band] = _distances(nodes, membrane), _distances(nodes, cortex)
+        self._anchor = {"membrane": membrane.copy(), "cortex": cortex.copy(), "inside": inside, "outside": outside,
+                        "d_membrane": d_membrane, "d_cortex": d_cortex}
+        self.anchors += 1
+        return inside.copy(), outside.copy()
+
+    def regions_in_annulus(self, bounds=False):
+        """:meth:`regions` found afresh: only the nodes of the annulus about the centre that holds both
+        curves (widened by 2h and half the longest segment: no point of a segment lies further in or
+        out) are tested point by point; inside the annulus's inner circle every node is inside both
+        curves and far from them (the circle holds no curve and its centre is inside the cortex),
+        outside its outer circle every node is outside both and far.  With ``bounds``, also the
+        annulus's nodes and, for the others, a lower bound of their distance to either curve (how far
+        they are from the circles that hold the curves' segments)."""
         membrane, cortex = self.membrane.X, self.cortex.X
         both = np.concatenate([membrane, cortex])
         c = cortex.mean(axis=0)
@@ -266,7 +322,9 @@ class Recorder:
         inside, outside = inner.copy(), outer.copy()
         inside[band], outside[band] = _band_regions(np.ascontiguousarray(self.nodes[band]), membrane, cortex,
                                                     2 * self.h, half_m, half_c)
-        return inside, outside
+        if not bounds:
+            return inside, outside
+        return inside, outside, band, np.maximum(r_curves.min() - half - r, r - r_curves.max() - half)
 
     def regions_everywhere(self):
         """:meth:`regions` by testing every node (what the tests compare it with)."""
@@ -288,8 +346,8 @@ class Recorder:
         if np.dot(normal, mid - self.cortex.X.mean(axis=0)) < 0:
             normal = -normal  # away from the cell body
         tip = float(((X[self.free] - mid) @ normal).max())
-        chain = X[np.concatenate([[self.neck[0]], self.free, [self.neck[1]]])]
-        segment = float(np.linalg.norm(np.diff(chain, axis=0), axis=1).max())
+        step = np.diff(X[self.chain], axis=0)
+        segment = math.sqrt(float((step * step).sum(axis=1).max()))
         area = 100 * (self.membrane.enclosed_area() - self.area0) / self.area0
         cortex_area = 100 * (self.cortex.enclosed_area() - self.cortex_area0) / self.cortex_area0
         self.rows.append((t, jump, float(front - rear), tip, neck, area, cortex_area, segment / self.h))

@@ -98,16 +98,22 @@ def test_pressure_regions_follow_the_curves():
         assert np.array_equal(bleb.far_from(pts, circle, r), bleb.distance_to_curve(pts, circle) >= r)
 
 
-def test_the_pressure_regions_from_the_annulus_are_those_of_every_node():
-    """Recorder.regions tests only the nodes of the annulus that holds the curves: the same nodes as testing
-    every node, on the cell at rest and after its bleb has grown for 0.3 s."""
+def test_the_pressure_regions_are_those_of_every_node():
+    """Recorder.regions finds the regions in full on the annulus that holds the curves, then tests again only
+    the nodes near the 2h shell until a curve has moved a quarter of h: the same nodes as testing every node,
+    at every sample of the cell at rest and while its bleb grows for 0.3 s (both paths taken)."""
     bleb = load_script(ROOT / "demos" / "bleb.py")
     built, sim, recorder = bleb.setup("viscous", "per-point", t_end=0.3)
-    for t in (0.0, 0.3):
+    for t in np.linspace(0.0, 0.3, 31):
         sim.advance_to(t)
         fast, every = recorder.regions(), recorder.regions_everywhere()
         assert np.array_equal(fast[0], every[0]) and np.array_equal(fast[1], every[1])
         assert fast[0].sum() > 500 and fast[1].sum() > 500
+    assert 2 <= recorder.anchors < 31  # found afresh as the curves moved, and between anchors from the last
+    annulus = recorder.regions_in_annulus()
+    assert np.array_equal(annulus[0], every[0]) and np.array_equal(annulus[1], every[1])
+    X = recorder.membrane.X
+    assert np.allclose(bleb._distances(recorder.nodes, X), bleb.distance_to_curve(recorder.nodes, X), atol=1e-12)
 
 
 @pytest.mark.parametrize("nproc", [1, 2])
