@@ -30,7 +30,7 @@ series (normalised by q_max, as Figs. 4-5) and wall time; the per-step cost of b
 point, the cheapest fem_poroib run whose error is no larger, with the ratio of wall times at equal error
 beside the ratio per step.
 
-    .venv/bin/python benchmarks/ib2d.py --ib2d <IB2d checkout or git dir> --json out/ib2d/ib2d.json
+    .venv/bin/python benchmarks/ib2d.py --ib2d <IB2d checkout or git dir> --grids 32 64 128 --json out/ib2d/ib2d.json
     .venv/bin/python benchmarks/ib2d.py --ib2d <...> --grids 32 --rho 1 0.1 0.01
     .venv/bin/python benchmarks/ib2d.py --quick --json out/ib2d/quick.json   (no IB2d: the case only)
 
@@ -281,6 +281,8 @@ def main(argv=None):
     parser.add_argument("--dt-divisors", type=float, nargs="+", default=[0.5, 1, 2], dest="divisors",
                         help="IB2d's steps: fem_poroib's explicit step divided by these (at the smallest rho; "
                         "below 1 a longer step, to find IB2d's own bound)")
+    parser.add_argument("--scan-up-to", type=int, default=64, dest="scan_up_to", help="the densities and the "
+                        "other steps are run up to this N; above it only the smallest rho at the explicit step")
     parser.add_argument("--timeout", type=float, default=7200, help="seconds one IB2d run may take")
     parser.add_argument("--json", default=None)
     parser.add_argument("--quick", action="store_true", help="the N = 32 case written and checked, no IB2d")
@@ -320,6 +322,8 @@ def main(argv=None):
             stokes = min(args.rho)
             plan = [(rho, auto) for rho in sorted(args.rho, reverse=True)] + \
                 [(stokes, auto / k) for k in args.divisors if k != 1]
+            if N > args.scan_up_to:
+                plan = [(stokes, auto)]
             q_of = {}
             for rho, dt in plan:
                 r, q_of[rho, dt] = ib2d_point(blackbox, work, case, problem, rho, dt, args.timeout)

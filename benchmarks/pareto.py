@@ -6,9 +6,9 @@ point is one configuration (N, integrator, a fixed Δt or a tolerance), run once
 of the same N and integrator, and measured by
 
 * ``L2_total``: the normalised L2 displacement error at t = 0.1 against the exact Bessel series;
-* ``L2_time``: against a run at the same N converged in time: SDIRK2 at the fixed Δt = 2.5·10⁻⁴ (second
-  order, 400 steps, not chosen by any controller); its own time error, estimated against Δt = 5·10⁻⁴ by
-  Richardson (a third of their difference), is reported as ``reference_time_error``;
+* ``L2_time``: against a run at the same N converged in time: SDIRK2 at the fixed Δt = 2.5·10⁻⁴ in 2-D,
+  5·10⁻⁴ in 3-D (second order, not chosen by any controller); its own time error, estimated against twice
+  its step by Richardson (a third of their difference), is reported as ``reference_time_error``;
 * ``L2_space``: that reference's own error against the series, the floor no step reaches at this N;
 * ``wall_s``: the stepping loop's seconds on one core (mesh, compilation and warm-up outside it).
 
@@ -48,11 +48,15 @@ PLAN = {
     "rkc2-split": ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5"),
     "sdirk2": (0.02, 0.01, 0.005, 0.0025, "rtol=1e-3", "rtol=1e-4", "rtol=1e-5"),
 }
+# error-controlled SDIRK2 refactorises at each new step size: in 3-D its points took 60-94 s at N = 32, 40 times
+# its fixed steps' to the same error, and are left out at N = 48 (where each would take over ten minutes)
+LEFT_OUT = {(3, 48): {"sdirk2": ("rtol=1e-3", "rtol=1e-4", "rtol=1e-5")}}
 QUICK = {"explicit-euler": ("auto", "rtol=1e-3"), "sdirk2": (0.01, "rtol=1e-3")}
 QUICK_3D = {"explicit-euler": ("auto",), "sdirk2": (0.01,)}  # (3-D error control refactorises: seconds each)
 QUICK_REFERENCE_DT = 1e-3  # the quick form's time reference (it checks the interface, not the front)
 TARGETS = (1e-3, 1e-4, 1e-5)
-REFERENCE_DT = 2.5e-4  # SDIRK2's fixed step of the time reference (and twice it, for its own error)
+REFERENCE_DT = {2: 2.5e-4, 3: 5e-4}  # SDIRK2's fixed step of the time reference (and twice it, for its own
+# error); in 3-D the spatial errors are above 7e-4, and a 400-step reference at N = 48 would take ten minutes
 
 
 def problem_of(dim):
@@ -82,7 +86,7 @@ def run(N, dim, integrator, dt=None, rtol=None):
     return sim, problem
 
 
-def reference(N, dim, dt=REFERENCE_DT):
+def reference(N, dim, dt):
     """The time-converged run at N: (its displacement, its error against the series = the spatial error, its
     own time error estimated by Richardson against twice its step ``dt``)."""
     sim, problem = run(N, dim, "sdirk2", dt=dt)
@@ -213,17 +217,22 @@ def main(argv=None):
             check(N % 2 == 0 and 16 <= N <= (radial.MAX_N if dim == 2 else radial.MAX_N_3D), "grids",
                   "must be even and within the radial problem's range", N)
             auto = explicit_dt(N, dim)
-            ref_dt = QUICK_REFERENCE_DT if args.quick else REFERENCE_DT
+            ref_dt = QUICK_REFERENCE_DT if args.quick else REFERENCE_DT[dim]
             q_ref, l2_space, own = reference(N, dim, ref_dt)
             say(f"{dim}-D N = {N}: spatial error {l2_space:.3e} (SDIRK2 at dt {ref_dt:g}, its own time error "
                 f"{own:.1e})")
             here = {k: v for k, v in QUICK_3D.items() if k in plan} if args.quick and dim == 3 else plan
+            left_out = LEFT_OUT.get((dim, N), {})
             for integrator, specs in here.items():
                 for spec in specs:
+                    if spec in left_out.get(integrator, ()):
+                        continue
                     r = point(N, dim, integrator, spec, auto, q_ref, l2_space, own)
                     rows.append(r)
                     say(f"  {label(r)}: total {r['L2_total']:.3e}, time {r['L2_time']:.3e}, {r['steps']} steps, "
                         f"{r['wall_s']:.3f} s" + (" (its parts cancel)" if r["cancels"] else ""))
+            if args.json:  # what is measured so far, in case a long study is stopped
+                save_json_atomic(args.json, {"t_end": T_END, "rows": rows, "complete": False})
         sel = [r for r in rows if r["dim"] == dim]
         fronts[dim] = front([r for r in sel if not r["cancels"]])
         table[dim] = {}
@@ -237,7 +246,7 @@ def main(argv=None):
             f"{len(fronts[dim])} points")
     if args.json:
         save_json_atomic(args.json, {"t_end": T_END, "rows": rows, "front": {str(d): f for d, f in fronts.items()},
-                                     "targets": {str(d): t for d, t in table.items()}})
+                                     "targets": {str(d): t for d, t in table.items()}, "complete": True})
         say(f"wrote {args.json}")
     if args.png:
         plot(rows, fronts, args.png)

@@ -12,13 +12,14 @@ Each configuration is one run of the demo in a process of its own, one after the
 * **the bleb** at three resolutions, each the one before with twice the points on the membrane, the
   cortex and the cytoskeleton's boundary and twice the grid points along each axis (the scene's 267 and
   64², then 534 and 128², 1068 and 256²), and at the error-controlled scheme's tolerances;
-* **the crawl** at the scene's tolerances and tighter, on finer grids (96², 128²) with the scene's mesh,
-  and on the mesh of half the edge (4.685 µm) with the active tension per link halved, which keeps the
-  active stress (a line of the network is crossed by twice as many links).
+* **the crawl** at the scene's tolerance, looser and tighter; refined in both grid and mesh (128² and
+  the mesh of half the edge, 4.685 µm, with the active tension per link halved, which keeps the active
+  stress: a line of the network is crossed by twice as many links); and refined in one of them only
+  (96² and 128² on the scene's mesh, the finer mesh on the 64² grid), to tell which one moves it.
 
-The **reference** of an observable is its value at the finest resolution run at the tightest tolerance
-run there.  How converged it is, is told by ``reference_change``: the change of the observable from the
-next-coarser resolution to the reference's (the reference's own error is about a third of it if the
+The **reference** of an observable is its value at the finest resolution (refined in every respect) run at
+the tightest tolerance run there.  How converged it is, is told by ``reference_change``: the change of the
+observable from the next-coarser such resolution to the reference's (the reference's own error is about a third of it if the
 error falls as h², all of it if as h).  Each row's ``error`` is |value − reference| / |reference|; a
 need (the cheapest configuration within 1%, within 0.1%) is only stated where ``reference_change``
 is below it, else it says that the reference cannot tell.
@@ -28,9 +29,9 @@ is below it, else it says that the reference cannot tell.
     .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
 """
 
-import math
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -42,19 +43,20 @@ from fem_poroib.errors import check  # noqa: E402
 from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
 
 NEEDS = (1e-2, 1e-3)
+HALF_A = "networks.cytoskeleton.active={ A = 750.0, wavelength = 1200.0, period = 100.0 }"  # the scene's A/2
 BLEB_LEVELS = ((267, 64), (534, 128), (1068, 256))  # (points on each curve and the network's boundary, grid N)
 BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,)}  # per level; the scene's is 1e-2
 BLEB_SCENE = (0, 1e-2)
 CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 µm, 64², rtol 4e-4
     ("64², edge 9.37", (), 4e-3), ("64², edge 9.37", (), 1e-3), ("64², edge 9.37", (), 4e-4),
-    ("64², edge 9.37", (), 1e-4),
+    ("64², edge 9.37", (), 2e-4),  # (at 1e-4 the first steps need dt below the floor of 1e-9 of the 200 s)
     ("96², edge 9.37", ("fluid.N=96",), 4e-4), ("128², edge 9.37", ("fluid.N=128",), 4e-4),
-    ("64², edge 4.685, A/2", ("networks.cytoskeleton.h=4.685",
-                              "networks.cytoskeleton.active={ A = 750.0, wavelength = 1200.0, period = 100.0 }"), 4e-4),
+    ("64², edge 4.685, A/2", ("networks.cytoskeleton.h=4.685", HALF_A), 4e-4),
+    ("128², edge 4.685, A/2", ("fluid.N=128", "networks.cytoskeleton.h=4.685", HALF_A), 4e-4),
 )
 CRAWL_SCENE = ("64², edge 9.37", 4e-4)
-# a resolution's order from coarse to fine, for the crawl (the reference is the last one run)
-CRAWL_ORDER = ("64², edge 9.37", "96², edge 9.37", "128², edge 9.37", "64², edge 4.685, A/2")
+# the crawl's refinement in both grid and mesh (the runs refined in one of them are rows beside it)
+CRAWL_LEVELS = ("64², edge 9.37", "128², edge 4.685, A/2")
 
 
 def peak_time(t, y):
@@ -93,11 +95,11 @@ def crawl_run(sets, rtol, periods, folder, index):
     return {"wall_s": s["wall_s"], "steps": s["steps"], "values": {"speed_um_per_s": s["speed_um_per_s"]}}
 
 
-def rows_of(scene, runs, order):
-    """The JSON rows of one scene: ``runs`` maps (resolution, rtol) to a run; the reference is the finest
-    resolution's tightest tolerance, and ``reference_change`` its change from the next-coarser resolution
-    (at that resolution's tightest tolerance)."""
-    done = [r for r in order if any(k[0] == r for k in runs)]
+def rows_of(scene, runs, levels):
+    """The JSON rows of one scene: ``runs`` maps (resolution, rtol) to a run, ``levels`` are the resolutions
+    refined in every respect, coarse to fine; the reference is the finest level's tightest tolerance, and
+    ``reference_change`` its change from the next-coarser level (at that level's tightest tolerance)."""
+    done = [r for r in levels if any(k[0] == r for k in runs)]
     tightest = {r: min(k[1] for k in runs if k[0] == r) for r in done}
     finest = done[-1]
     ref_run = runs[finest, tightest[finest]]
@@ -167,6 +169,8 @@ def main(argv=None):
     parser = ArgumentParser(prog="scene_accuracy.py", description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", choices=("bleb", "crawl"), default=["bleb", "crawl"])
     parser.add_argument("--levels", type=int, choices=(2, 3), default=3, help="the bleb's resolutions (default 3)")
+    parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="runs side by side (2: their wall "
+                        "times then share the machine)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
@@ -179,9 +183,10 @@ def main(argv=None):
             t_end, sample = (0.1, 0.01) if args.quick else (20.0, 0.01)
             plan = {0: (1e-2, 1e-3)} if args.quick else {k: v for k, v in BLEB_RTOLS.items() if k < args.levels}
             runs, order = {}, []
-            for level, rtols in plan.items():
-                for rtol in rtols:
-                    label, run = bleb_run(level, rtol, t_end, folder, sample)
+            configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols]
+            with ThreadPoolExecutor(args.jobs) as pool:
+                done = pool.map(lambda c: (c[1], *bleb_run(c[0], c[1], t_end, folder, sample)), configs)
+                for rtol, label, run in done:
                     check(run is not None, "bleb", "a run stopped unstable", (label, rtol))
                     runs[label, rtol] = run
                     order += [label] if label not in order else []
@@ -199,7 +204,7 @@ def main(argv=None):
                 runs[label, rtol] = run
                 say(f"crawl {label}, rtol {rtol:g}: speed {run['values']['speed_um_per_s']:.6g} µm/s; "
                     f"{run['steps']} steps, {run['wall_s']:.1f} s")
-            r, references["crawl"] = rows_of("crawl", runs, CRAWL_ORDER)
+            r, references["crawl"] = rows_of("crawl", runs, CRAWL_LEVELS)
             rows += r
             answers["crawl"] = needs(r, references["crawl"], CRAWL_SCENE)
     for scene, per in answers.items():

@@ -39,11 +39,12 @@ def test_crawl_sensitivity_short(tmp_path):
 
 def test_bleb_studies_short(tmp_path):
     path = tmp_path / "dt.json"
-    bench("bleb_dt.py", "--model", "viscous", "--dt", "1e-4", "--t-end", "0.02", "--sample", "0.01", "--json", str(path))
+    bench("bleb_dt.py", "--model", "viscous", "--dt", "1e-4", "--t-end", "0.02", "--sample", "0.01", "--jobs", "2",
+          "--json", str(path))
     (row,) = json.loads(path.read_text())["rows"]
     assert row["stable"] and row["max_difference_of_max"] < 0.01
     out = bench("bleb_sensitivity.py", "--model", "viscous", "--reading", "literal", "--t-end", "0.02",
-                "--only", "Table 1", "k_attach cortex/mem x 2")
+                "--only", "Table 1", "k_attach cortex/mem x 2", "--jobs", "2")
     assert out.count("| Table 1 |") == 1 and "| k_attach cortex/mem x 2 |" in out and "viscous, literal" in out
 
 
@@ -163,7 +164,7 @@ def test_ib2d_case_quick(tmp_path):
 
 def test_scene_accuracy_quick(tmp_path):
     path = tmp_path / "scenes.json"
-    bench("scene_accuracy.py", "--quick", "--json", str(path))
+    bench("scene_accuracy.py", "--quick", "--jobs", "2", "--json", str(path))
     report = json.loads(path.read_text())
     rows = report["rows"]
     assert {"scene", "observable", "resolution", "rtol", "value", "reference", "error", "wall_s"} <= set(rows[0])
