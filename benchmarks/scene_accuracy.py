@@ -26,9 +26,11 @@ is below it, else it says that the reference cannot tell.
 
     .venv/bin/python benchmarks/scene_accuracy.py --json out/scene_accuracy/scene_accuracy.json --png out/scene_accuracy/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 2
+    .venv/bin/python benchmarks/scene_accuracy.py --plot out/bleb.json out/crawl.json --png out/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
 """
 
+import json
 import sys
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -175,8 +177,20 @@ def main(argv=None):
     parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
                         "tolerances (the interface, not the study)")
+    parser.add_argument("--plot", nargs="+", default=None, metavar="JSON",
+                        help="draw --png from these reports (e.g. the bleb's and the crawl's) instead of running")
     args = parser.parse_args(argv)
     say = printer()
+    if args.plot:
+        check(args.png, "png", "--plot needs --png", None)
+        rows, references = [], {}
+        for path in args.plot:
+            report = json.loads(Path(path).read_text())
+            rows += report["rows"]
+            references.update(report["references"])
+        plot(rows, references, args.png)
+        say(f"wrote {args.png}")
+        return 0
     rows, references, answers = [], {}, {}
     with tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_") as folder:
         if "bleb" in args.scenes:
