@@ -13,13 +13,15 @@ How the paper's model is written in IB2d's (github.com/nickabattista/IB2d, pyIB2
 * IB2d's poroelastic point moves with the fluid plus f / (μ α) (f the spring force before ds); the
   paper's node with S*u plus F/(ξ dA), F = f ds.  So α = ξ dA / (μ ds), per point;
 * IB2d solves the incompressible Navier–Stokes equations (Peskin's two-step scheme, viscosity implicit
-  in Fourier space); the paper's fluid is Stokes flow.  The Stokes limit is reached by a small density
+  in Fourier space); the paper's fluid is Stokes flow.  The Stokes limit is approached by a small density
   ρ (``--rho``): a Fourier mode of wavenumber k relaxes to its Stokes velocity in ρ/(μ k²), at the
-  slowest mode 2.5·10⁻⁴ ρ against the disk's 0.14 s; how close it is, is measured by the change of the
-  error from one ρ to the next, printed;
-* IB2d's step is explicit (the network's own drag term too), so its Δt is bound by the network's
-  stiffness as forward Euler's is: it is run at fem_poroib's explicit step, at half of it (its time
-  error) and at twice it (whether it is stable there).
+  slowest mode 0.025 ρ seconds against the disk's 0.14 s; how close it is, is measured by the difference
+  of the displacements from one ρ to the smallest, printed (the radial force is a gradient, which the
+  pressure takes up in either fluid: the fluid hardly moves and ρ hardly matters here);
+* IB2d's step is explicit in the network's drag term, a predictor–corrector whose half step uses the
+  force of the step before: on that term it is stable to half forward Euler's limit, which is where
+  fem_poroib's default explicit step sits.  IB2d is run at that step, at half of it (its time error)
+  and at twice it (to see its limit).
 
 Each IB2d run is a fresh process running IB2d's own driver on a case written in its input format, its
 numba kernel compiled before the clock starts; ``wall_s`` is its stepping loop (from its first step's
@@ -38,7 +40,6 @@ beside the ratio per step.
 formula gives equal the spring model's, and IB2d's drag velocity equals F/(ξ dA)) without IB2d.
 """
 
-import contextlib
 import os
 import statistics
 import subprocess
@@ -155,7 +156,7 @@ def check_case(sim, case):
 # ------------------------------------------------------------------------------------------------
 def ib2d_source(path, into):
     """The folder holding pyIB2d/IBM_Blackbox: ``path`` itself (a checkout) or exported from a git dir."""
-    path = Path(path).expanduser()
+    path = Path(path).expanduser().resolve()  # the worker runs in the case's folder
     if (path / "pyIB2d" / "IBM_Blackbox" / "IBM_Driver.py").is_file():
         return path / "pyIB2d" / "IBM_Blackbox"
     check(path.is_dir(), "ib2d", "must be an IB2d checkout or the git directory of an IB2d snapshot", str(path))
@@ -169,46 +170,19 @@ def ib2d_source(path, into):
     return blackbox
 
 
-def worker(case_dir, blackbox, out):
-    """Run IB2d's driver on the case in ``case_dir``; save the final points and the loop's time to ``out``."""
-    from time import perf_counter
-
-    os.chdir(case_dir)
-    sys.path.insert(0, str(blackbox))
-    with open("ib2d_stdout.log", "w") as log, contextlib.redirect_stdout(log):
-        import IBM_Driver as Driver
-        import Supp
-        from please_Initialize_Simulation import please_Initialize_Simulation
-
-        params = please_Initialize_Simulation()
-        Supp.give_Delta_Kernel(np.full((3, 16), 0.3), 0.1)  # compile both layouts it is called with
-        Supp.give_Delta_Kernel(np.asfortranarray(np.full((3, 4), 0.3)), 0.1)
-        move, calls, starts, last = Driver.please_Move_Lagrangian_Point_Positions, [0], [], {}
-
-        def timed_move(*a, **kw):
-            if calls[0] % 2 == 0:  # each step's first call: its half-step move
-                starts.append(perf_counter())
-            calls[0] += 1
-            last["xy"] = move(*a, **kw)
-            return last["xy"]
-
-        Driver.please_Move_Lagrangian_Point_Positions = timed_move
-        Driver.main(*params)
-        end = perf_counter()
-    X = np.column_stack([np.asarray(c, dtype=float) for c in last["xy"]])
-    np.savez(out, X=X, wall=end - starts[0], steps=len(starts))
-
-
-def run_ib2d(blackbox, folder, timeout):
-    """(final points, loop seconds, steps) of IB2d on the case in ``folder``."""
+def run_ib2d(python, blackbox, folder, timeout):
+    """(final points, loop seconds, steps, its interpreter's versions) of IB2d on the case in ``folder``, run
+    by ``benchmarks/ib2d_worker.py`` in ``python`` on one thread."""
     out = folder / "result.npz"
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1", MPLBACKEND="Agg")
-    r = subprocess.run([sys.executable, __file__, "--worker", str(folder), str(blackbox), str(out)], env=env,
-                       capture_output=True, text=True, timeout=timeout)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1", MPLBACKEND="Agg")
+    r = subprocess.run([python, str(ROOT / "benchmarks" / "ib2d_worker.py"), str(folder), str(blackbox), str(out)],
+                       env=env, capture_output=True, text=True, timeout=timeout)
     if r.returncode != 0:
         raise RuntimeError(f"IB2d failed in {folder}: {r.stderr.strip().splitlines()[-1:]}")
     with np.load(out) as z:
-        return z["X"], float(z["wall"]), int(z["steps"])
+        versions = {k: str(z[k]) for k in ("python", "numpy", "numba")}
+        return z["X"], float(z["wall"]), int(z["steps"]), versions
 
 
 # ------------------------------------------------------------------------------------------------
@@ -236,19 +210,20 @@ def fem_point(N, integrator, spec, auto, repeats=3):
             "steps": sim.step_count, "L2": float(l2), "wall_s": wall, "ms_per_step": 1e3 * wall / sim.step_count}
 
 
-def ib2d_point(blackbox, work, case, problem, rho, dt, timeout):
-    steps = int(round(T_END / dt))
+def ib2d_point(python, blackbox, work, case, problem, rho, dt, timeout):
+    steps = max(1, int(round(T_END / dt)))
+    dt = T_END / steps  # so that its last step ends at T_END
     folder = work / f"N{case['N']}_rho{rho:g}_dt{dt:.4g}"
     write_case(folder, case, rho, dt, steps)
     row = {"code": "IB2d", "N": case["N"], "rho": rho, "dt": dt, "steps": steps}
     try:
-        X, wall, ran = run_ib2d(blackbox, folder, timeout)
+        X, wall, ran, versions = run_ib2d(python, blackbox, folder, timeout)
     except (RuntimeError, subprocess.TimeoutExpired) as e:
-        return dict(row, L2=None, wall_s=None, failed=str(e).splitlines()[0])
+        return dict(row, L2=None, wall_s=None, failed=str(e).splitlines()[0]), None
     q = X - case["s"]
     stable = bool(np.all(np.isfinite(q)) and np.abs(q).max() < 10 * problem.q_max)
     return dict(row, steps=ran, L2=error_of(q, case, problem) if stable else None, wall_s=wall,
-                ms_per_step=1e3 * wall / ran, stable=stable), q
+                ms_per_step=1e3 * wall / ran, stable=stable, interpreter=versions), q
 
 
 def difference(q, p, case, problem):
@@ -286,11 +261,9 @@ def main(argv=None):
     parser.add_argument("--timeout", type=float, default=7200, help="seconds one IB2d run may take")
     parser.add_argument("--json", default=None)
     parser.add_argument("--quick", action="store_true", help="the N = 32 case written and checked, no IB2d")
-    parser.add_argument("--worker", nargs=3, help=argparse_suppress())
+    parser.add_argument("--python", default=sys.executable, help="the interpreter that runs IB2d (with numpy, numba "
+                        "and matplotlib; default: this one)")
     args = parser.parse_args(argv)
-    if args.worker:
-        worker(*args.worker)
-        return 0
     say = printer()
     for N in args.grids:
         check(N % 2 == 0 and 16 <= N <= 256, "grids", "must be even, in [16, 256]", N)
@@ -324,16 +297,17 @@ def main(argv=None):
                 [(stokes, auto / k) for k in args.divisors if k != 1]
             if N > args.scan_up_to:
                 plan = [(stokes, auto)]
-            q_of = {}
+            q_of, row_of = {}, {}
             for rho, dt in plan:
-                r, q_of[rho, dt] = ib2d_point(blackbox, work, case, problem, rho, dt, args.timeout)
+                r, q_of[rho, dt] = ib2d_point(args.python, blackbox, work, case, problem, rho, dt, args.timeout)
                 rows.append(r)
+                row_of[rho, dt] = r
                 say(f"  IB2d rho {rho:g}, dt {dt:.3g}: " + (f"L2 {r['L2']:.3e}, {r['steps']} steps, {r['wall_s']:.1f} s "
                     f"({r['ms_per_step']:.1f} ms a step)" if r.get("L2") is not None else
                     f"no result ({r.get('failed') or 'unstable'})"))
             for rho, dt in plan:  # how far from the Stokes limit (rho) or time convergence (dt): the difference
                 # from the smallest rho at the explicit step
-                r = next(x for x in rows if x["code"] == "IB2d" and (x["rho"], x["dt"]) == (rho, dt))
+                r = row_of[rho, dt]
                 if r.get("L2") is not None and (rho, dt) != (stokes, auto) and q_of.get((stokes, auto)) is not None:
                     r["difference_from_stokes_run"] = difference(q_of[rho, dt], q_of[stokes, auto], case, problem)
                     say(f"  IB2d rho {rho:g}, dt {dt:.3g} against rho {stokes:g}, dt {auto:.3g}: "
@@ -351,12 +325,6 @@ def main(argv=None):
         save_json_atomic(args.json, report)
         say(f"wrote {args.json}")
     return 0
-
-
-def argparse_suppress():
-    import argparse
-
-    return argparse.SUPPRESS
 
 
 if __name__ == "__main__":
