@@ -100,7 +100,11 @@ def crawl_run(sets, rtol, periods, folder, index):
 def rows_of(scene, runs, levels):
     """The JSON rows of one scene: ``runs`` maps (resolution, rtol) to a run, ``levels`` are the resolutions
     refined in every respect, coarse to fine; the reference is the finest level's tightest tolerance, and
-    ``reference_change`` its change from the next-coarser level (at that level's tightest tolerance)."""
+    ``reference_change`` its change from the next-coarser level (at that level's tightest tolerance).
+    With three levels whose two changes have one sign and shrink, the observable is also extrapolated
+    by Richardson (the observed ratio of the changes, not an assumed order): ``extrapolated``, the
+    ``observed_order`` (log₂ of the ratio: each level halves the spacings) and the reference's estimated
+    own error; every row then has its ``error_vs_extrapolated`` too."""
     done = [r for r in levels if any(k[0] == r for k in runs)]
     tightest = {r: min(k[1] for k in runs if k[0] == r) for r in done}
     finest = done[-1]
@@ -110,32 +114,76 @@ def rows_of(scene, runs, levels):
     for name, ref in ref_run["values"].items():
         change = abs(coarser["values"][name] - ref) / abs(ref) if coarser else None
         references[name] = {"value": ref, "resolution": finest, "rtol": tightest[finest],
-                            "reference_change": change}
+                            "reference_change": change, "extrapolated": None}
+        if len(done) >= 3:
+            v0, v1, v2 = (runs[r, tightest[r]]["values"][name] for r in done[-3:])
+            d1, d2 = v1 - v0, v2 - v1
+            if d1 * d2 > 0 and abs(d2) < abs(d1):
+                ratio = d1 / d2
+                x = v2 + d2 / (ratio - 1)
+                references[name].update(extrapolated=x, observed_order=float(np.log2(ratio)),
+                                        reference_error=abs(v2 - x) / abs(x))
+            else:
+                references[name]["not_asymptotic"] = f"the changes between levels, {d1:.4g} then {d2:.4g}, do not " \
+                                                      "shrink with one sign: no extrapolation"
+        x = references[name]["extrapolated"]
         for (res, rtol), run in runs.items():
             v = run["values"][name]
             rows.append({"scene": scene, "observable": name, "resolution": res, "rtol": rtol, "value": v,
                          "reference": ref, "error": abs(v - ref) / abs(ref), "wall_s": run["wall_s"],
-                         "steps": run["steps"], "is_reference": (res, rtol) == (finest, tightest[finest])})
+                         "steps": run["steps"], "is_reference": (res, rtol) == (finest, tightest[finest]),
+                         "error_vs_extrapolated": None if x is None else abs(v - x) / abs(x)})
     return rows, references
 
 
 def needs(rows, references, scene_config):
-    """Per observable and need: the cheapest configuration within it (not the reference itself), or why not."""
+    """Per observable and need: the cheapest configuration within it, or why it cannot be told.  Against
+    the extrapolated value where there is one (the reference itself included); else against the reference,
+    only where its own change from the next-coarser level is below the need (the reference left out)."""
     out = {}
     for name, ref in references.items():
         mine = [r for r in rows if r["observable"] == name]
         shipped = next(r for r in mine if (r["resolution"], r["rtol"]) == scene_config)
-        out[name] = {"scene": {"error": shipped["error"], "wall_s": shipped["wall_s"]}}
+        extrapolated = ref["extrapolated"] is not None
+        out[name] = {"scene": {"error": shipped["error"], "wall_s": shipped["wall_s"],
+                               "error_vs_extrapolated": shipped["error_vs_extrapolated"]},
+                     "against": "extrapolated" if extrapolated else "reference"}
         for need in NEEDS:
+            if extrapolated:
+                ok = sorted((r for r in mine if r["error_vs_extrapolated"] <= need), key=lambda r: r["wall_s"])
+                out[name][f"{need:g}"] = {"cheapest": ok[0] if ok else None, "why": None if ok else
+                                          "no configuration run is within it of the extrapolated value"}
+                continue
             if ref["reference_change"] is None or ref["reference_change"] >= need:
-                out[name][f"{need:g}"] = {"cheapest": None, "why": f"the reference itself changed "
-                                          f"{ref['reference_change'] if ref['reference_change'] is not None else float('nan'):.2%} "
+                change = ref["reference_change"] if ref["reference_change"] is not None else float("nan")
+                out[name][f"{need:g}"] = {"cheapest": None, "why": f"the reference itself changed {change:.2%} "
                                           "from the next-coarser resolution: it cannot tell errors this small"}
                 continue
             ok = sorted((r for r in mine if r["error"] <= need and not r["is_reference"]), key=lambda r: r["wall_s"])
             out[name][f"{need:g}"] = {"cheapest": ok[0] if ok else None,
                                       "why": None if ok else "no configuration but the reference reaches it"}
     return out
+
+
+def analyse(scene, runs, quick=False):
+    """(rows, references, needs) of one scene's runs."""
+    if scene == "bleb":
+        levels = [f"{p} points, {N}²" for p, N in BLEB_LEVELS]
+        rows, refs = rows_of(scene, runs, levels)
+        return rows, refs, needs(rows, refs, (levels[BLEB_SCENE[0]], BLEB_SCENE[1]))
+    rows, refs = rows_of(scene, runs, CRAWL_LEVELS)
+    return rows, refs, needs(rows, refs, CRAWL_SCENE)
+
+
+def runs_of(report, scene):
+    """The runs of one scene back from a saved report's rows."""
+    runs = {}
+    for r in report["rows"]:
+        if r["scene"] == scene:
+            run = runs.setdefault((r["resolution"], r["rtol"]), {"values": {}, "wall_s": r["wall_s"],
+                                                                  "steps": r["steps"]})
+            run["values"][r["observable"]] = r["value"]
+    return runs
 
 
 def plot(rows, references, path):
@@ -147,21 +195,26 @@ def plot(rows, references, path):
     names = [(s, o) for s in ("bleb", "crawl") for o in references.get(s, {})]
     fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
     for ax, (scene, name) in zip(axes[0], names):
-        mine = [r for r in rows if r["scene"] == scene and r["observable"] == name and not r["is_reference"]]
+        ref = references[scene][name]
+        key = "error" if ref["extrapolated"] is None else "error_vs_extrapolated"  # the reference is a point too then
+        mine = [r for r in rows if r["scene"] == scene and r["observable"] == name
+                and (key == "error_vs_extrapolated" or not r["is_reference"])]
         resolutions = list(dict.fromkeys(r["resolution"] for r in mine))
         for i, res in enumerate(resolutions):
             sel = sorted((r for r in mine if r["resolution"] == res), key=lambda r: r["wall_s"])
-            ax.loglog([r["wall_s"] for r in sel], [max(r["error"], 1e-7) for r in sel], "os^Dv"[i % 5] + "-",
+            ax.loglog([r["wall_s"] for r in sel], [max(r[key], 1e-7) for r in sel], "os^Dv"[i % 5] + "-",
                       label=res)
             for r in sel:
-                ax.annotate(f"{r['rtol']:g}", (r["wall_s"], max(r["error"], 1e-7)), fontsize=6,
+                ax.annotate(f"{r['rtol']:g}", (r["wall_s"], max(r[key], 1e-7)), fontsize=6,
                             textcoords="offset points", xytext=(3, 3))
         for need in NEEDS:
             ax.axhline(need, color="gray", ls=":", lw=1)
-        change = references[scene][name]["reference_change"]
-        if change is not None:
+        change = ref["reference_change"]
+        if key == "error" and change is not None:
             ax.axhline(change, color="k", ls="--", lw=1, label="reference's own change")
-        ax.set(xlabel="wall s (one core)", ylabel="relative error", title=f"{scene}: {name}")
+        ax.set(xlabel="wall s (one core)", ylabel="relative error" + (" (against the extrapolation)" if key !=
+                                                                    "error" else " (against the reference)"),
+               title=f"{scene}: {name}")
         ax.legend(fontsize=6)
     fig.tight_layout()
     save_figure_atomic(fig, path)
@@ -178,22 +231,19 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
                         "tolerances (the interface, not the study)")
     parser.add_argument("--plot", nargs="+", default=None, metavar="JSON",
-                        help="draw --png from these reports (e.g. the bleb's and the crawl's) instead of running")
+                        help="analyse these reports' runs again (e.g. the bleb's and the crawl's) instead of running; "
+                        "with --png and --json, draw and save them together")
     args = parser.parse_args(argv)
     say = printer()
-    if args.plot:
-        check(args.png, "png", "--plot needs --png", None)
-        rows, references = [], {}
+    rows, references, answers = [], {}, {}
+    if args.plot:  # the saved reports' runs, analysed again (and drawn, and saved with --json)
         for path in args.plot:
             report = json.loads(Path(path).read_text())
-            rows += report["rows"]
-            references.update(report["references"])
-        plot(rows, references, args.png)
-        say(f"wrote {args.png}")
-        return 0
-    rows, references, answers = [], {}, {}
+            for scene in report["references"]:
+                r, references[scene], answers[scene] = analyse(scene, runs_of(report, scene))
+                rows += r
     with tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_") as folder:
-        if "bleb" in args.scenes:
+        if "bleb" in args.scenes and not args.plot:
             t_end, sample = (0.1, 0.01) if args.quick else (20.0, 0.01)
             plan = {0: (1e-2, 1e-3)} if args.quick else {k: v for k, v in BLEB_RTOLS.items() if k < args.levels}
             runs, order = {}, []
@@ -206,11 +256,9 @@ def main(argv=None):
                     order += [label] if label not in order else []
                     say(f"bleb {label}, rtol {rtol:g}: " + ", ".join(f"{k} {v:.6g}" for k, v in run["values"].items())
                         + f"; {run['steps']} steps, {run['wall_s']:.1f} s")
-            scene_config = (order[BLEB_SCENE[0]], BLEB_SCENE[1])
-            r, references["bleb"] = rows_of("bleb", runs, order)
+            r, references["bleb"], answers["bleb"] = analyse("bleb", runs)
             rows += r
-            answers["bleb"] = needs(r, references["bleb"], scene_config)
-        if "crawl" in args.scenes and not args.quick:
+        if "crawl" in args.scenes and not args.quick and not args.plot:
             runs = {}
             for index, (label, sets, rtol) in enumerate(CRAWL_RUNS):
                 run = crawl_run(sets, rtol, 2.0, folder, index)
@@ -218,9 +266,8 @@ def main(argv=None):
                 runs[label, rtol] = run
                 say(f"crawl {label}, rtol {rtol:g}: speed {run['values']['speed_um_per_s']:.6g} µm/s; "
                     f"{run['steps']} steps, {run['wall_s']:.1f} s")
-            r, references["crawl"] = rows_of("crawl", runs, CRAWL_LEVELS)
+            r, references["crawl"], answers["crawl"] = analyse("crawl", runs)
             rows += r
-            answers["crawl"] = needs(r, references["crawl"], CRAWL_SCENE)
     for scene, per in answers.items():
         for name, ans in per.items():
             ref = references[scene][name]
@@ -228,10 +275,17 @@ def main(argv=None):
                 + (f"{ref['reference_change']:.2%} from the next-coarser resolution" if ref["reference_change"]
                    is not None else "one resolution only") + f"); the scene's error {ans['scene']['error']:.2%} in "
                 f"{ans['scene']['wall_s']:.1f} s")
+            if ref["extrapolated"] is not None:
+                say(f"  extrapolated {ref['extrapolated']:.6g} (observed order {ref['observed_order']:.2f}; the "
+                    f"reference {ref['reference_error']:.2%} from it, the scene "
+                    f"{ans['scene']['error_vs_extrapolated']:.2%})")
+            elif ref.get("not_asymptotic"):
+                say(f"  {ref['not_asymptotic']}")
+            key = "error_vs_extrapolated" if ref["extrapolated"] is not None else "error"
             for need in NEEDS:
                 a = ans[f"{need:g}"]
                 c = a["cheapest"]
-                say(f"  within {need:.1%}: " + (f"{c['resolution']}, rtol {c['rtol']:g}: {c['error']:.2%} in "
+                say(f"  within {need:.1%}: " + (f"{c['resolution']}, rtol {c['rtol']:g}: {c[key]:.2%} in "
                                                   f"{c['wall_s']:.1f} s" if c else a["why"]))
     if args.json:
         save_json_atomic(args.json, {"rows": rows, "references": references, "needs": answers})

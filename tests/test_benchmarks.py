@@ -191,6 +191,15 @@ def test_scene_accuracy_reference_and_needs():
     assert answer["x"]["0.01"]["cheapest"] is None and "cannot tell" in answer["x"]["0.01"]["why"]  # 2% > 1%
     t = np.linspace(0, 1, 11)
     assert math.isclose(study.peak_time(t, -(1 - (t - 0.43) ** 2)), 0.43)  # a parabola's peak, between samples
+    # three levels of an h² error, 1 + 0.15 h²: Richardson recovers 1 and the order 2 from the ratio of the changes
+    runs = {(level, 1e-3): {"values": {"x": 1 + 0.15 * 4.0 ** -k}, "wall_s": 10.0 ** k, "steps": 1}
+            for k, level in enumerate(("a", "b", "c"))}
+    rows, refs = study.rows_of("demo", runs, ["a", "b", "c"])
+    assert math.isclose(refs["x"]["extrapolated"], 1.0) and math.isclose(refs["x"]["observed_order"], 2.0)
+    answer = study.needs(rows, refs, ("a", 1e-3))
+    assert answer["x"]["0.01"]["cheapest"]["resolution"] == "c"  # 0.15/16 = 0.94% off: only the finest is within
+    runs[("c", 1e-3)]["values"]["x"] = 1.2  # changes of two signs: no extrapolation
+    assert study.rows_of("demo", runs, ["a", "b", "c"])[1]["x"]["extrapolated"] is None
 
 
 def test_surface_cost_quick(tmp_path):
