@@ -85,15 +85,17 @@ docs: setup
 
 # The documentation's figures, drawn again into docs/figures/ by the demos' own figure code, with
 # short but representative runs (the list and flags: docs/make_figures.py; their own output in
-# out/figures/); each PNG at most 200 kB.  About 10 minutes on 2 cores, measured with
-# `make figures` (wall seconds; the convergence and poroelastic bleb runs re-measured later):
+# out/figures/); each PNG at most 200 kB.  About 10 minutes on 2 cores for the scenes' figures, measured
+# with `make figures` (wall seconds; the convergence and poroelastic bleb runs re-measured later), and
+# the two studies of speed against error on top (measured as the benchmarks themselves, one core each):
 #   bleb_viscous_per_point.png      demos/bleb.py --model viscous (20 s, forward Euler)          163
 #   bleb_poroelastic_per_point.png  demos/bleb.py --model poroelastic (its error-controlled rkc2)  216
 #   crawl_poroelastic.png           demos/crawl.py --model poroelastic --periods 0.25             22
 #   convergence.png, convergence_in_time.png  demos/convergence.py --N 32 64 128                 26
 #   torque.png                      demos/torque.py --N 32                                         10
 #   ball_poroelastic.png            demos/ball_in_flow.py --model poroelastic --N 16 --t-end 0.5    8
-#   work_precision.png              benchmarks/work_precision.py --grids 32 64 --repeats 1         49
+#   pareto.png                      benchmarks/pareto.py (every integrator, 2-D and 3-D)         2090
+#   scene_accuracy.png              benchmarks/scene_accuracy.py, the bleb then the crawl        2810
 FIGURES := docs/figures
 FIGURES_RUN := out/figures
 figures: setup

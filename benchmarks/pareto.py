@@ -177,7 +177,9 @@ def plot(rows, fronts, path):
         ax.plot([], [], "o", color="gray", mfc="none", label="open: error-controlled")
         ax.plot([], [], "kx", label="parts cancel")
         ax.set(xlabel="wall s (one core)", ylabel="total L2 error", title=f"{dim}-D radial relaxation")
-        ax.legend(fontsize=6, ncol=2)
+        handles, labels = ax.get_legend_handles_labels()  # each panel's key on a free panel of the row
+        key = axes[0, len(dims) + k] if len(dims) + k < 4 else ax
+        key.legend(handles, labels, fontsize=7, ncol=2, loc="center", title=f"{dim}-D")
         for i, N in enumerate(grids[:4]):
             bx = axes[1 + k, i]
             cell = [r for r in sel if r["N"] == N]
@@ -190,7 +192,7 @@ def plot(rows, fronts, path):
         for i in range(len(grids[:4]), 4):
             axes[1 + k, i].axis("off")
     for k in range(len(dims), 4):
-        axes[0, k].axis("off")
+        axes[0, k].axis("off")  # (the key stays visible on a panel without axes)
     fig.tight_layout()
     save_figure_atomic(fig, path)
 
@@ -206,8 +208,17 @@ def main(argv=None):
     parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="2-D N = 32 and 3-D N = 16, two integrators, a coarser "
                         "time reference (seconds)")
+    parser.add_argument("--plot", default=None, metavar="JSON", help="draw --png from this report instead of running")
     args = parser.parse_args(argv)
     say = printer()
+    if args.plot:
+        import json
+
+        check(args.png, "png", "--plot needs --png", None)
+        report = json.loads(Path(args.plot).read_text())
+        plot(report["rows"], {int(d): f for d, f in report["front"].items()}, args.png)
+        say(f"wrote {args.png}")
+        return 0
     plan = {k: v for k, v in (QUICK if args.quick else PLAN).items() if args.only is None or k in args.only}
     check(plan, "only", "must name at least one integrator of the plan", args.only)
     rows, fronts, table = [], {}, {}

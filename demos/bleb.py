@@ -103,7 +103,7 @@ def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_
 
 # +
 LEAK = 0.5  # % of the membrane's area lost that marks the onset of leak
-ANCHOR_MOVE = 0.25  # grid spacings a curve moves before the pressure regions are found afresh
+ANCHOR_MOVE = 0.125  # grid spacings a curve moves before the pressure regions are found afresh
 STEADY_OVER = 1.0  # s: the tip's growth rate at the end is measured over this last stretch
 
 
@@ -197,6 +197,49 @@ def _segment_within(px, py, curve, r):
 
 
 @numba.njit(cache=True)
+def _from_anchor(points, d_membrane, d_cortex, inside0, outside0, membrane, cortex, membrane0, cortex0, r, limit):
+    """(held, inside, outside): the regions of Recorder.regions from its anchor, each point tested again only
+    where its anchor distance to a curve is within that curve's largest move of r; held False (and the
+    anchor's regions) once a curve has moved more than ``limit``."""
+    moved_m, moved_c = _largest_shift(membrane, membrane0), _largest_shift(cortex, cortex0)
+    if max(moved_m, moved_c) > limit:
+        return False, inside0, outside0
+    slack = 1e-9 * r  # the distances' and the tests' rounding
+    half_m, half_c = _half_segment(membrane), _half_segment(cortex)
+    inside, outside = inside0.copy(), outside0.copy()
+    for p in range(points.shape[0]):
+        if abs(d_membrane[p] - r) <= moved_m + slack or abs(d_cortex[p] - r) <= moved_c + slack:
+            px, py = points[p, 0], points[p, 1]
+            if _far(px, py, membrane, r, half_m) and _far(px, py, cortex, r, half_c):
+                inside[p] = _inside(px, py, cortex)
+                outside[p] = not _inside(px, py, membrane)
+            else:
+                inside[p] = outside[p] = False
+    return True, inside, outside
+
+
+@numba.njit(cache=True)
+def _largest_shift(X, Y):
+    """The largest distance between corresponding points of X and Y."""
+    worst = 0.0
+    for i in range(X.shape[0]):
+        dx, dy = X[i, 0] - Y[i, 0], X[i, 1] - Y[i, 1]
+        worst = max(worst, dx * dx + dy * dy)
+    return math.sqrt(worst)
+
+
+@numba.njit(cache=True)
+def _half_segment(curve):
+    """half_segment, compiled."""
+    M = curve.shape[0]
+    longest = 0.0
+    for m in range(M):
+        dx, dy = curve[(m + 1) % M, 0] - curve[m, 0], curve[(m + 1) % M, 1] - curve[m, 1]
+        longest = max(longest, dx * dx + dy * dy)
+    return 0.5 * math.sqrt(longest)
+
+
+@numba.njit(cache=True)
 def _distances(points, curve):
     """The distance from each point to the closed polyline (distance_to_curve's arithmetic, compiled)."""
     M = curve.shape[0]
@@ -261,6 +304,7 @@ class Recorder:
         self.snapshots = []  # (t, pressure, {curve: points}) for the figure
         self._anchor = None  # the regions and the nodes' distances to the curves where they were found in full
         self.anchors = 0
+        self.seconds = {"pressure": 0.0, "regions": 0.0, "samples": 0.0}  # what the samples cost (wall)
 
     def snapshot(self, t, p):
         curves = {name: self.built.structures[name].X.copy() for name in ("membrane", "cortex")}
@@ -279,22 +323,18 @@ class Recorder:
         membrane, cortex = self.membrane.X, self.cortex.X
         a = self._anchor
         if a is not None:
-            moved_m = float(np.sqrt(((membrane - a["membrane"]) ** 2).sum(axis=1).max()))
-            moved_c = float(np.sqrt(((cortex - a["cortex"]) ** 2).sum(axis=1).max()))
-            if max(moved_m, moved_c) <= ANCHOR_MOVE * self.h:
-                slack = 1e-9 * self.h  # the distances' and the tests' rounding
-                again = np.flatnonzero((np.abs(a["d_membrane"] - 2 * self.h) <= moved_m + slack)
-                                       | (np.abs(a["d_cortex"] - 2 * self.h) <= moved_c + slack))
-                inside, outside = a["inside"].copy(), a["outside"].copy()
-                if again.size:
-                    inside[again], outside[again] = _band_regions(np.ascontiguousarray(self.nodes[again]), membrane,
-                                                                  cortex, 2 * self.h, half_segment(membrane),
-                                                                  half_segment(cortex))
+            held, inside, outside = _from_anchor(self.nodes, a["d_membrane"], a["d_cortex"], a["inside"], a["outside"],
+                                                 membrane, cortex, a["membrane"], a["cortex"], 2 * self.h,
+                                                 ANCHOR_MOVE * self.h)
+            if held:
                 return inside, outside
-        inside, outside, band, bound = self.regions_in_annulus(bounds=True)
-        d_membrane, d_cortex = bound.copy(), bound  # off the annulus: a lower bound, above 2h, of both distances
-        nodes = np.ascontiguousarray(self.nodes[band])
-        d_membrane[band], d_cortex[band] = _distances(nodes, membrane), _distances(nodes, cortex)
+        inside, outside, bound = self.regions_in_annulus(bounds=True)
+        # off the annulus widened by the largest move before the next anchor, the lower bound of both
+        # distances is above 2h + that move: those nodes are never tested again; on it, the distances
+        near = np.flatnonzero(bound <= 2 * self.h + 1.01 * ANCHOR_MOVE * self.h)
+        d_membrane, d_cortex = bound.copy(), bound
+        nodes = np.ascontiguousarray(self.nodes[near])
+        d_membrane[near], d_cortex[near] = _distances(nodes, membrane), _distances(nodes, cortex)
         self._anchor = {"membrane": membrane.copy(), "cortex": cortex.copy(), "inside": inside, "outside": outside,
                         "d_membrane": d_membrane, "d_cortex": d_cortex}
         self.anchors += 1
@@ -305,9 +345,9 @@ class Recorder:
         curves (widened by 2h and half the longest segment: no point of a segment lies further in or
         out) are tested point by point; inside the annulus's inner circle every node is inside both
         curves and far from them (the circle holds no curve and its centre is inside the cortex),
-        outside its outer circle every node is outside both and far.  With ``bounds``, also the
-        annulus's nodes and, for the others, a lower bound of their distance to either curve (how far
-        they are from the circles that hold the curves' segments)."""
+        outside its outer circle every node is outside both and far.  With ``bounds``, also a lower
+        bound of every node's distance to either curve: how far it is from the annulus of radii that
+        holds the curves' segments (0 on it)."""
         membrane, cortex = self.membrane.X, self.cortex.X
         both = np.concatenate([membrane, cortex])
         c = cortex.mean(axis=0)
@@ -324,7 +364,7 @@ class Recorder:
                                                     2 * self.h, half_m, half_c)
         if not bounds:
             return inside, outside
-        return inside, outside, band, np.maximum(r_curves.min() - half - r, r - r_curves.max() - half)
+        return inside, outside, np.maximum(np.maximum(r_curves.min() - half - r, r - r_curves.max() - half), 0.0)
 
     def regions_everywhere(self):
         """:meth:`regions` by testing every node (what the tests compare it with)."""
@@ -333,8 +373,12 @@ class Recorder:
         return far & inside_polygon(self.nodes, cortex), far & ~inside_polygon(self.nodes, membrane)
 
     def sample(self, t):
+        start = time.perf_counter()
         u, p = self.built.system.pressure()
+        solved = time.perf_counter()
         inside, outside = self.regions()
+        self.seconds["pressure"] += solved - start
+        self.seconds["regions"] += time.perf_counter() - solved
         flat = p.ravel()
         jump = float(flat[inside].mean() - flat[outside].mean())
         front, rear = self.probe.interpolate(np.stack([p, p]))[:, 0]
@@ -351,6 +395,7 @@ class Recorder:
         area = 100 * (self.membrane.enclosed_area() - self.area0) / self.area0
         cortex_area = 100 * (self.cortex.enclosed_area() - self.cortex_area0) / self.cortex_area0
         self.rows.append((t, jump, float(front - rear), tip, neck, area, cortex_area, segment / self.h))
+        self.seconds["samples"] += time.perf_counter() - start
         return u, p
 
     def summary(self):
@@ -370,6 +415,9 @@ class Recorder:
             "neck_initial_um": float(neck[0]), "neck_um": float(neck[-1]),
             "area_change_percent": float(area[-1]), "cortex_area_change_percent": float(cortex_area[-1]),
             "max_free_segment_over_h": float(segment.max()),
+            "sample_cost_ms": {"per_sample": 1e3 * self.seconds["samples"] / len(t),
+                               "pressure": 1e3 * self.seconds["pressure"] / len(t),
+                               "regions": 1e3 * self.seconds["regions"] / len(t), "anchors": self.anchors},
             "leak_onset_s": None if onset is None else float(t[onset]),
             "before_leak": None if onset is None else {
                 "t": float(t[onset]), "pressure_jump": float(jump[onset]),

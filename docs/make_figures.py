@@ -52,14 +52,12 @@ PLAN = {
                    "bleb3d.png"),
     "bleb_scaling.png": ([["benchmarks/bleb_scaling.py", "--json", "{work}/bleb_scaling.json", "--png",
                            "{work}/bleb_scaling.png"]], "bleb_scaling.png"),
-    "work_precision.png": ([["benchmarks/work_precision.py", "--grids", "32", "64", "--repeats", "1",
-                             "--json", "{work}/work_precision.json"],
-                            ["benchmarks/work_precision.py", "--only", "explicit-euler", "rkc2 (rtol)",
-                             "rkc2-split (rtol)", "--grids", "256", "--dts", "auto", "--rtols", "1e-3", "3e-4",
-                             "--repeats", "1", "--json", "{work}/work_precision_256.json"],
-                            ["benchmarks/work_precision.py", "--plot", "{work}/work_precision.json",
-                             "{work}/work_precision_256.json", "--png", "{work}/work_precision.png"]],
-                           "work_precision.png"),
+    "pareto.png": ([["benchmarks/pareto.py", "--json", "{work}/pareto.json", "--png", "{work}/pareto.png"]],
+                   "pareto.png"),
+    "scene_accuracy.png": ([["benchmarks/scene_accuracy.py", "--scenes", "bleb", "--json", "{work}/bleb.json"],
+                            ["benchmarks/scene_accuracy.py", "--scenes", "crawl", "--json", "{work}/crawl.json"],
+                            ["benchmarks/scene_accuracy.py", "--plot", "{work}/bleb.json", "{work}/crawl.json",
+                             "--png", "{work}/scene_accuracy.png"]], "scene_accuracy.png"),
 }
 
 

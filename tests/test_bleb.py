@@ -100,7 +100,7 @@ def test_pressure_regions_follow_the_curves():
 
 def test_the_pressure_regions_are_those_of_every_node():
     """Recorder.regions finds the regions in full on the annulus that holds the curves, then tests again only
-    the nodes near the 2h shell until a curve has moved a quarter of h: the same nodes as testing every node,
+    the nodes near the 2h shell until a curve has moved h/8: the same nodes as testing every node,
     at every sample of the cell at rest and while its bleb grows for 0.3 s (both paths taken)."""
     bleb = load_script(ROOT / "demos" / "bleb.py")
     built, sim, recorder = bleb.setup("viscous", "per-point", t_end=0.3)
