@@ -70,6 +70,7 @@ def test_leak_onset_is_reported():
     """A membrane that loses more than 0.5% of its area is reported as leaking from then on."""
     bleb = load_script(ROOT / "demos" / "bleb.py")
     fake = type("Rows", (), {})()
+    fake.seconds, fake.anchors = {"pressure": 0.0, "regions": 0.0, "samples": 0.0}, 0  # what the samples cost
     # t, jump, front-rear, tip, neck, membrane area %, cortex area %, longest free segment / h
     fake.rows = [(0.0, 29.0, 0.0, 0.25, 4.43, 0.0, 0.0, 0.5), (1.0, 29.5, -0.4, 3.0, 5.0, -0.2, -5.0, 1.5),
                  (2.0, 30.0, -0.3, 5.0, 6.0, -0.7, -9.0, 3.0), (3.0, 31.0, -0.2, 6.0, 6.5, -2.0, -12.0, 3.5)]
