@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 FACTORS = (0.3, 1.0, 3.0)   # the parameter over the scene's value: a decade from the first to the last
 QUICK_FACTORS = (0.5, 2.0)
 T_END = {2: 10.0, 3: 10.0}  # s: the bleb has stopped growing by then (docs/applications.md)
-QUICK_T_END = {2: 0.1, 3: 0.1}
+QUICK_T_END = {2: 0.05, 3: 0.05}
 EXPANSION = 0.9
 SAMPLES = 100               # measures over a run
 
@@ -144,7 +144,7 @@ def plot(rows, path):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="bleb_scaling.py", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="two values per parameter, 0.1 s runs, the coarse 3-D cell")
+    parser.add_argument("--quick", action="store_true", help="two values per parameter, 0.05 s runs, the coarse 3-D cell")
     parser.add_argument("--dims", type=int, nargs="+", choices=(2, 3), default=[2, 3])
     parser.add_argument("--json", default=None, help="write the rows to this JSON file")
     parser.add_argument("--png", default=None, help="draw the figure into this file")

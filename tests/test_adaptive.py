@@ -209,13 +209,20 @@ def test_the_controller_resolves_the_initial_layer(tmp_path):
     runs = {"layered": ["--integrator", "rkc2", "--dt", "1e-3", "--set", "time.initial_layer=0.02",
                         "--set", "time.adapt_every=1.0"],
             "adaptive": ["--integrator", "rkc2", "--rtol", "1e-2"]}
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(name):  # the two runs side by side (their wall times are not compared)
+        return launch([DEMOS / "bleb.py", "--model", "poroelastic", "--t-end", "0.5", "--sample", "0.01", "--out",
+                       tmp_path / name, "--json", tmp_path / f"{name}.json", "--progress", "0", *runs[name]],
+                      timeout=300)
+
+    with ThreadPoolExecutor(2) as pool:
+        done = dict(zip(runs, pool.map(one, runs)))
     curves = {}
-    for name, extra in runs.items():
-        path = tmp_path / f"{name}.json"
-        r = launch([DEMOS / "bleb.py", "--model", "poroelastic", "--t-end", "0.5", "--sample", "0.01",
-                    "--out", tmp_path / name, "--json", path, "--progress", "0", *extra], timeout=300)
+    for name in runs:
+        r = done[name]
         assert r.returncode == 0, r.stderr
-        summary = json.loads(path.read_text())
+        summary = json.loads((tmp_path / f"{name}.json").read_text())
         curves[name] = np.array(summary["history"]["pressure_drop"])
         if name == "adaptive":
             assert summary["adaptive"]["accepted"] == summary["steps"] and summary["adaptive"]["rtol"] == 1e-2

@@ -173,7 +173,8 @@ def test_scene_accuracy_quick(tmp_path):
         assert r["is_reference"] == (r["rtol"] == 1e-3) and math.isclose(r["error"], abs(r["value"] - r["reference"])
                                                                         / abs(r["reference"]))
     assert report["needs"]["bleb"]["tip_um"]["0.01"]["why"]  # one resolution: the reference cannot tell
-    bench("scene_accuracy.py", "--plot", str(path), "--png", str(tmp_path / "scenes.png"))  # the figure from reports
+    study = load_script(ROOT / "benchmarks" / "scene_accuracy.py")  # the figure from reports (in this process)
+    assert study.main(["--plot", str(path), "--png", str(tmp_path / "scenes.png")]) == 0
     assert (tmp_path / "scenes.png").stat().st_size > 10_000
 
 

@@ -59,9 +59,9 @@ def test_per_point_viscous_bleb_is_steady_and_peaks_at_once(tmp_path):
 
 
 def test_per_point_poroelastic_peak_comes_later(tmp_path):
-    """The poroelastic cell's front-rear peak comes 0.3-1.0 s after the cut (paper: about half a second)."""
-    s = summary_of(tmp_path, "--model", "poroelastic", "--t-end", "1.5", "--sample", "0.01", "--integrator", "rkc2",
-                   "--dt", "1e-3", "--set", "time.initial_layer=0.02", "--set", "time.adapt_every=1.0")
+    """The poroelastic cell's front-rear peak comes 0.3-1.0 s after the cut (paper: about half a second), with the
+    scene's own error-controlled steps, sampled between them."""
+    s = summary_of(tmp_path, "--model", "poroelastic", "--t-end", "1.5", "--sample", "0.01")
     assert 0.3 < s["peak_delay_s"] < 1.0
     assert s["pressure_jump_change_percent"] < -5  # the compressed network takes up load at once
 

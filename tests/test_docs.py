@@ -13,6 +13,7 @@ The README's API and scene examples run in tests/test_readme.py.
 """
 
 import functools
+import json
 import os
 import re
 import shlex
@@ -128,9 +129,47 @@ def target(command):
 
 # --- what exists ---------------------------------------------------------------------------------
 
+_BATCH_HELP = {}  # (kind, name) -> the --help text, from _batch_help's one process
+
+
+def _batch_help(wanted):
+    """Every script's and subcommand's --help in one process (each its own process would import dolfinx
+    anew: seconds each): a script is loaded and its main(["--help"]) called, argparse printing the help
+    and exiting; what fails here is left to help_flags, one process each."""
+    program = r"""
+import contextlib, io, json, sys
+from fem_poroib.cli import load_script, main as cli_main
+for kind, name in json.loads(sys.argv[1]):
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+            if kind == "script":
+                load_script(name).main(["--help"])
+            else:
+                cli_main([*([name] if name else []), "--help"])
+        code = 0
+    except SystemExit as e:
+        code = e.code or 0
+    except BaseException:
+        code = 1
+    print(json.dumps([kind, name, code, out.getvalue()]), flush=True)
+"""
+    r = subprocess.run([sys.executable, "-c", program, json.dumps(sorted(wanted, key=str))], capture_output=True,
+                       text=True, timeout=300, cwd=ROOT, env=ENV)
+    for line in r.stdout.splitlines():
+        try:
+            kind, name, code, text = json.loads(line)
+        except ValueError:
+            continue
+        if code == 0 and "--help" in text:
+            _BATCH_HELP[kind, name] = text
+
+
 @functools.lru_cache(maxsize=None)
 def help_flags(kind, name):
     """The --flags that ``--help`` lists for a script or a fem-poroib subcommand (run once each)."""
+    if (kind, name) in _BATCH_HELP:
+        return frozenset(re.findall(r"(?<![\w-])--[A-Za-z][\w-]*", _BATCH_HELP[kind, name])) | {"--help"}
     if kind == "script":
         cmd = [sys.executable, str(ROOT / name), "--help"]
     else:
@@ -202,14 +241,15 @@ def test_the_pages_hold_commands():
 def test_every_documented_flag_exists():
     from concurrent.futures import ThreadPoolExecutor
 
-    wanted = set()  # each script's and subcommand's --help, two at a time (each a process importing dolfinx)
+    wanted = set()  # each script's and subcommand's --help
     for _, _, command, _ in ALL:
         what = target(command)
         if what and what[0] == "script" and "/" in what[1] and (ROOT / what[1]).is_file():
             wanted.add((what[0], what[1]))
         elif what and what[0] not in ("make", "script") and (what[1] is None or re.match(r"^[a-z][\w-]*$", what[1])):
             wanted.add((what[0], what[1]))
-    with ThreadPoolExecutor(2) as pool:
+    _batch_help(wanted)
+    with ThreadPoolExecutor(2) as pool:  # what the batch could not read, one process each
         list(pool.map(lambda kn: _help_or_none(*kn), sorted(wanted, key=str)))
     broken = problems(ALL)
     assert not broken, "commands in the docs that the code does not have:\n" + "\n".join(broken)
