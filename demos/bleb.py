@@ -316,7 +316,8 @@ class Recorder:
         A node's regions change only where its distance to a curve crosses 2h (or 0: its side of the
         curve), and a node's distance to a polyline changes by no more than the farthest vertex has
         moved (every point of a segment moves by at most what its ends move).  So the regions are found
-        in full at an *anchor* (with every node's distance to each curve), and at a later sample only
+        in full at an *anchor* (with each nearby node's distance to each curve, and for the nodes further
+        off a lower bound of it), and at a later sample only
         the nodes within the curve's largest move of the 2h shell are tested again; once a curve has
         moved ``ANCHOR_MOVE`` h from the anchor, a new one is taken.  The result is that of testing
         every node (tested)."""
