@@ -71,14 +71,19 @@ def test_the_pressure_is_read_trilinearly_and_periodically():
 @pytest.mark.parametrize("model", ["viscous", "poroelastic"])
 @pytest.mark.parametrize("init", ["ablation", "detachment"])
 def test_the_quick_forms_run_alike_on_one_and_two_ranks(tmp_path, model, init):
-    results = []
-    for nproc in (1, 2):
-        out = tmp_path / f"{nproc}"
+    from concurrent.futures import ThreadPoolExecutor
+
+    def run(nproc):  # the serial and the 2-rank run side by side (their wall times are not compared)
         files = ["--output", tmp_path / "files"] if nproc == 1 else []  # ParaView files, on one of the two
-        r = launch([ROOT / "demos" / "bleb3d.py", "--model", model, "--init", init, "--quick", "--t-end", "0.1",
-                    "--sample", "0.02", "--out", out, *files], nproc=nproc, timeout=300)
+        return launch([ROOT / "demos" / "bleb3d.py", "--model", model, "--init", init, "--quick", "--t-end", "0.1",
+                       "--sample", "0.02", "--out", tmp_path / f"{nproc}", *files], nproc=nproc, timeout=300)
+
+    with ThreadPoolExecutor(2) as pool:
+        done = list(pool.map(run, (1, 2)))
+    results = []
+    for nproc, r in zip((1, 2), done):
         assert r.returncode == 0, r.stderr[-3000:]
-        results.append(json.loads((out / f"bleb3d_{model}_{init}_quick.json").read_text()))
+        results.append(json.loads((tmp_path / f"{nproc}" / f"bleb3d_{model}_{init}_quick.json").read_text()))
     one, two = results
     from fem_poroib.io import load_run
 
