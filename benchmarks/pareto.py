@@ -25,6 +25,7 @@ spatial floor as a line.
     .venv/bin/python benchmarks/pareto.py --quick --json out/pareto/quick.json
 """
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -212,8 +213,6 @@ def main(argv=None):
     args = parser.parse_args(argv)
     say = printer()
     if args.plot:
-        import json
-
         check(args.png, "png", "--plot needs --png", None)
         report = json.loads(Path(args.plot).read_text())
         plot(report["rows"], {int(d): f for d, f in report["front"].items()}, args.png)

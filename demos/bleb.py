@@ -125,7 +125,7 @@ def distance_to_curve(points, curve):
 
 def half_segment(curve):
     """Half the longest segment of the closed polyline ``curve``."""
-    return 0.5 * float(np.linalg.norm(np.roll(curve, -1, axis=0) - curve, axis=1).max())
+    return _half_segment(np.ascontiguousarray(curve, dtype=float))
 
 
 def far_from(points, curve, r):
@@ -172,11 +172,16 @@ def _band_regions(points, membrane, cortex, r, half_m, half_c):
     inside = np.zeros(n, dtype=np.bool_)
     outside = np.zeros(n, dtype=np.bool_)
     for p in range(n):
-        px, py = points[p, 0], points[p, 1]
-        if _far(px, py, membrane, r, half_m) and _far(px, py, cortex, r, half_c):
-            inside[p] = _inside(px, py, cortex)
-            outside[p] = not _inside(px, py, membrane)
+        inside[p], outside[p] = _point_regions(points[p, 0], points[p, 1], membrane, cortex, r, half_m, half_c)
     return inside, outside
+
+
+@numba.njit(cache=True)
+def _point_regions(px, py, membrane, cortex, r, half_m, half_c):
+    """(inside the cortex, outside the membrane), each at least r from both curves, for one point."""
+    if _far(px, py, membrane, r, half_m) and _far(px, py, cortex, r, half_c):
+        return _inside(px, py, cortex), not _inside(px, py, membrane)
+    return False, False
 
 
 @numba.njit(cache=True)
@@ -209,12 +214,7 @@ def _from_anchor(points, d_membrane, d_cortex, inside0, outside0, membrane, cort
     inside, outside = inside0.copy(), outside0.copy()
     for p in range(points.shape[0]):
         if abs(d_membrane[p] - r) <= moved_m + slack or abs(d_cortex[p] - r) <= moved_c + slack:
-            px, py = points[p, 0], points[p, 1]
-            if _far(px, py, membrane, r, half_m) and _far(px, py, cortex, r, half_c):
-                inside[p] = _inside(px, py, cortex)
-                outside[p] = not _inside(px, py, membrane)
-            else:
-                inside[p] = outside[p] = False
+            inside[p], outside[p] = _point_regions(points[p, 0], points[p, 1], membrane, cortex, r, half_m, half_c)
     return True, inside, outside
 
 
@@ -230,7 +230,7 @@ def _largest_shift(X, Y):
 
 @numba.njit(cache=True)
 def _half_segment(curve):
-    """half_segment, compiled."""
+    """Half the longest segment of the closed polyline (half_segment's arithmetic)."""
     M = curve.shape[0]
     longest = 0.0
     for m in range(M):
@@ -329,7 +329,7 @@ class Recorder:
                                                  ANCHOR_MOVE * self.h)
             if held:
                 return inside, outside
-        inside, outside, bound = self.regions_in_annulus(bounds=True)
+        inside, outside, bound = self.regions_in_annulus()
         # off the annulus widened by the largest move before the next anchor, the lower bound of both
         # distances is above 2h + that move: those nodes are never tested again; on it, the distances
         near = np.flatnonzero(bound <= 2 * self.h + 1.01 * ANCHOR_MOVE * self.h)
@@ -341,13 +341,13 @@ class Recorder:
         self.anchors += 1
         return inside.copy(), outside.copy()
 
-    def regions_in_annulus(self, bounds=False):
+    def regions_in_annulus(self):
         """:meth:`regions` found afresh: only the nodes of the annulus about the centre that holds both
         curves (widened by 2h and half the longest segment: no point of a segment lies further in or
         out) are tested point by point; inside the annulus's inner circle every node is inside both
         curves and far from them (the circle holds no curve and its centre is inside the cortex),
-        outside its outer circle every node is outside both and far.  With ``bounds``, also a lower
-        bound of every node's distance to either curve: how far it is from the annulus of radii that
+        outside its outer circle every node is outside both and far.  Returned with the regions: a lower
+        bound of every node's distance to either curve, how far it is from the annulus of radii that
         holds the curves' segments (0 on it)."""
         membrane, cortex = self.membrane.X, self.cortex.X
         both = np.concatenate([membrane, cortex])
@@ -363,8 +363,6 @@ class Recorder:
         inside, outside = inner.copy(), outer.copy()
         inside[band], outside[band] = _band_regions(np.ascontiguousarray(self.nodes[band]), membrane, cortex,
                                                     2 * self.h, half_m, half_c)
-        if not bounds:
-            return inside, outside
         return inside, outside, np.maximum(np.maximum(r_curves.min() - half - r, r - r_curves.max() - half), 0.0)
 
     def regions_everywhere(self):
