@@ -269,6 +269,10 @@ def main(argv=None):
         check(N % 2 == 0 and 16 <= N <= 256, "grids", "must be even, in [16, 256]", N)
     check(all(r > 0 for r in args.rho), "rho", "must be > 0", args.rho)
     check(all(k > 0 for k in args.divisors), "dt-divisors", "must be > 0", args.divisors)
+    check(args.scan_up_to >= 0, "scan-up-to", "must be a grid size >= 0", args.scan_up_to)
+    check(args.timeout > 0, "timeout", "must be > 0 seconds", args.timeout)
+    check(args.quick or (os.path.isfile(args.python) and os.access(args.python, os.X_OK)), "python",
+          "must be an executable Python interpreter (with numpy, numba and matplotlib)", args.python)
     if not args.quick and not args.ib2d:
         raise ParameterError("ib2d", "name an IB2d checkout or git directory (--ib2d or $IB2D), or run --quick", None)
     report = {"t_end": T_END, "cases": [], "rows": []}
