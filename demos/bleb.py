@@ -59,7 +59,7 @@ PROBE = 7.0  # µm from the centre along ±x: the front and rear pressure probes
 # system stepped with the scene's integrator.  `setup` is what a test or a notebook calls:
 #
 #     built, sim, recorder = setup("viscous", "per-point", t_end=0.2)
-#     sim.observe(lambda s: recorder.sample(s.t), every=0.01)  # between steps, from the step's interpolant
+#     recorder.observe(sim, every=0.01)  # between steps, from the step's interpolant
 #     sim.advance_to(0.1)
 
 
@@ -301,10 +301,18 @@ class Recorder:
         self.area0 = self.membrane.enclosed_area()
         self.cortex_area0 = self.cortex.enclosed_area()
         self.rows = []
+        self.knots = []  # (t, jump, front − rear) measured from a pressure solve at a state the run stepped to
+        self._pending = False  # a sample between two steps waits for the pressure at the step's end
         self.snapshots = []  # (t, pressure, {curve: points}) for the figure
         self._anchor = None  # the regions and the nodes' distances to the curves where they were found in full
         self.anchors = 0
         self.seconds = {"pressure": 0.0, "regions": 0.0, "samples": 0.0}  # what the samples cost (wall)
+
+    def observe(self, sim, every):
+        """Sample every ``every`` of simulated time, and measure the pressure at the ends of the steps
+        about the samples (see :meth:`sample` and :meth:`step_end`)."""
+        sim.observe(lambda s: self.sample(s.t, s.between_steps), every=every)
+        sim.observe(lambda s: self.step_end(s.t, s.dt, every), steps=1)
 
     def snapshot(self, t, p):
         curves = {name: self.built.structures[name].X.copy() for name in ("membrane", "cortex")}
@@ -359,7 +367,7 @@ class Recorder:
         inner, outer = r < r_curves.min() - half - 2 * self.h, r > r_curves.max() + half + 2 * self.h
         band = np.flatnonzero(~inner & ~outer)
         if inner.any():
-            assert inside_polygon(c[None], cortex)[0], "the cortex's centroid must lie inside it"
+            assert _inside(c[0], c[1], cortex), "the cortex's centroid must lie inside it"
         inside, outside = inner.copy(), outer.copy()
         inside[band], outside[band] = _band_regions(np.ascontiguousarray(self.nodes[band]), membrane, cortex,
                                                     2 * self.h, half_m, half_c)
@@ -371,16 +379,19 @@ class Recorder:
         far = far_from(self.nodes, membrane, 2 * self.h) & far_from(self.nodes, cortex, 2 * self.h)
         return far & inside_polygon(self.nodes, cortex), far & ~inside_polygon(self.nodes, membrane)
 
-    def sample(self, t):
+    def sample(self, t, between_steps=False):
+        """The measures at ``t``.  The geometric ones (tip, neck, areas) are read from the state shown,
+        the run's own or (``between_steps``) its step's interpolant.  The pressure's, at a state the run
+        stepped to, are measured there; between two steps they wait for the step's end
+        (:meth:`step_end`) and are read from the cubic spline through the pressure measures at the step
+        ends (:meth:`summary`): a pressure solve needs the forces, a spreading and a Stokes solve, the
+        cost of a stage, and with steps longer than the samples there are far fewer ends than samples."""
         start = time.perf_counter()
-        u, p = self.built.system.pressure()
-        solved = time.perf_counter()
-        inside, outside = self.regions()
-        self.seconds["pressure"] += solved - start
-        self.seconds["regions"] += time.perf_counter() - solved
-        flat = p.ravel()
-        jump = float(flat[inside].mean() - flat[outside].mean())
-        front, rear = self.probe.interpolate(np.stack([p, p]))[:, 0]
+        if between_steps:
+            self._pending = True
+            jump = drop = math.nan
+        else:
+            _, jump, drop = self.knots[-1] if self.knots and self.knots[-1][0] == t else self.pressure_measures(t)
         X = self.membrane.X
         mid = X[self.neck].mean(axis=0)
         across = X[self.neck[1]] - X[self.neck[0]]
@@ -393,12 +404,52 @@ class Recorder:
         segment = math.sqrt(float((step * step).sum(axis=1).max()))
         area = 100 * (self.membrane.enclosed_area() - self.area0) / self.area0
         cortex_area = 100 * (self.cortex.enclosed_area() - self.cortex_area0) / self.cortex_area0
-        self.rows.append((t, jump, float(front - rear), tip, neck, area, cortex_area, segment / self.h))
+        self.rows.append((t, jump, drop, tip, neck, area, cortex_area, segment / self.h))
         self.seconds["samples"] += time.perf_counter() - start
-        return u, p
+
+    def step_end(self, t, dt_next, every):
+        """At the end of a step (the run's own state, the next step proposed ``dt_next`` long, samples
+        every ``every``): the pressure measures, if a sample fell inside this step or falls inside the
+        next, so that every sample between two steps lies between two measures one step apart."""
+        if self._pending or (math.floor(t / every + 1e-9) + 1) * every < t + dt_next * (1 + 1e-9):
+            start = time.perf_counter()
+            self.pressure_measures(t)
+            self._pending = False
+            self.seconds["samples"] += time.perf_counter() - start
+
+    def pressure_measures(self, t):
+        """(t, jump, front − rear) from a pressure solve at the current state, kept as a knot."""
+        start = time.perf_counter()
+        _, p = self.built.system.pressure()
+        solved = time.perf_counter()
+        inside, outside = self.regions()
+        self.seconds["pressure"] += solved - start
+        self.seconds["regions"] += time.perf_counter() - solved
+        flat = p.ravel()
+        jump = float(flat[inside].mean() - flat[outside].mean())
+        front, rear = self.probe.interpolate(np.stack([p, p]))[:, 0]
+        self.knots.append((t, jump, float(front - rear)))
+        return self.knots[-1]
+
+    def pressure_history(self):
+        """(jump, front − rear) at every sample: measured where the sample was at a step's end, else
+        read from the not-a-knot cubic spline through the knots (its error O(h⁴) in the step h where the
+        pressure is smooth, as the state's own dense output; a sample is never outside the knots: the
+        run's first and last times are its own states)."""
+        t, jump, drop = (np.array(c, dtype=float) for c in list(zip(*self.rows))[:3])
+        wait = np.isnan(jump)
+        if wait.any():
+            from scipy.interpolate import CubicSpline  # only where samples fell between steps
+
+            tk, jk, dk = (np.array(c) for c in zip(*self.knots))
+            check(tk[0] <= t[wait].min() and t[wait].max() <= tk[-1], "samples", "must lie between the pressure's "
+                  "measures at the steps' ends (the last sample is at the run's end)", (t[wait].min(), t[wait].max()))
+            jump[wait], drop[wait] = CubicSpline(tk, jk)(t[wait]), CubicSpline(tk, dk)(t[wait])
+        return jump, drop
 
     def summary(self):
-        t, jump, drop, tip, neck, area, cortex_area, segment = (np.array(c) for c in zip(*self.rows))
+        t, _, _, tip, neck, area, cortex_area, segment = (np.array(c) for c in zip(*self.rows))
+        jump, drop = self.pressure_history()
         peak = int(np.argmax(np.abs(drop)))
         leaked = np.flatnonzero(np.abs(area) > LEAK)
         onset = int(leaked[0]) if leaked.size else None
@@ -416,7 +467,8 @@ class Recorder:
             "max_free_segment_over_h": float(segment.max()),
             "sample_cost_ms": {"per_sample": 1e3 * self.seconds["samples"] / len(t),
                                "pressure": 1e3 * self.seconds["pressure"] / len(t),
-                               "regions": 1e3 * self.seconds["regions"] / len(t), "anchors": self.anchors},
+                               "regions": 1e3 * self.seconds["regions"] / len(t), "anchors": self.anchors,
+                               "pressure_solves": len(self.knots)},
             "leak_onset_s": None if onset is None else float(t[onset]),
             "before_leak": None if onset is None else {
                 "t": float(t[onset]), "pressure_jump": float(jump[onset]),
@@ -548,15 +600,18 @@ def main(argv=None):
     n_samples = max(1, round(t_end / args.sample))
     snap_at = {0} | {max(1, round(f * n_samples)) for f in (0.05, 0.25, 1.0)}  # t = 0, 1, 5, 20 s of a 20 s run
     with paraview_output(sim, built.structures, args.output) as output, sim.interruptible():
-        def observe(sim):  # every sample time (between steps: read from the step's interpolant)
+        def fields(sim):  # the figure's snapshots and the ParaView files: the fields at their sample times
             i = round(sim.t / t_end * n_samples)  # the sample's number
-            u, p = recorder.sample(sim.t)
-            if i in snap_at:
-                recorder.snapshot(sim.t, p)
-            if output and (i % every == 0 or i == n_samples):
-                output.write(sim.t, (u, p))
+            written = output and (i % every == 0 or i == n_samples)
+            if i in snap_at or written:
+                u, p = built.system.pressure()
+                if i in snap_at:
+                    recorder.snapshot(sim.t, p)
+                if written:
+                    output.write(sim.t, (u, p))
 
-        sim.observe(observe, every=t_end / n_samples)
+        recorder.observe(sim, every=t_end / n_samples)  # every sample time (between steps: the step's interpolant)
+        sim.observe(fields, every=t_end / n_samples)
         wall0 = time.perf_counter()
         sim.advance_to(t_end)
 

@@ -593,8 +593,18 @@ class Curve:
 
     def enclosed_area(self):
         """Area inside the current curve (shoelace formula; positive for counter-clockwise points)."""
-        x, y = self.X[:, 0], self.X[:, 1]
-        return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        return _shoelace(self.X)
+
+
+@numba.njit(cache=True)
+def _shoelace(X):
+    """The signed area of the closed polygon X (M, 2)."""
+    M = X.shape[0]
+    twice = 0.0
+    for m in range(M):
+        n = (m + 1) % M
+        twice += X[m, 0] * X[n, 1] - X[n, 0] * X[m, 1]
+    return 0.5 * twice
 
 
 @numba.njit(cache=True)

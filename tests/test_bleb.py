@@ -71,6 +71,8 @@ def test_leak_onset_is_reported():
     bleb = load_script(ROOT / "demos" / "bleb.py")
     fake = type("Rows", (), {})()
     fake.seconds, fake.anchors = {"pressure": 0.0, "regions": 0.0, "samples": 0.0}, 0  # what the samples cost
+    fake.knots = []  # every sample measured at a step's end: no spline
+    fake.pressure_history = lambda: bleb.Recorder.pressure_history(fake)
     # t, jump, front-rear, tip, neck, membrane area %, cortex area %, longest free segment / h
     fake.rows = [(0.0, 29.0, 0.0, 0.25, 4.43, 0.0, 0.0, 0.5), (1.0, 29.5, -0.4, 3.0, 5.0, -0.2, -5.0, 1.5),
                  (2.0, 30.0, -0.3, 5.0, 6.0, -0.7, -9.0, 3.0), (3.0, 31.0, -0.2, 6.0, 6.5, -2.0, -12.0, 3.5)]
@@ -115,6 +117,33 @@ def test_the_pressure_regions_are_those_of_every_node():
     assert np.array_equal(annulus[0], every[0]) and np.array_equal(annulus[1], every[1])
     X = recorder.membrane.X
     assert np.allclose(bleb._distances(recorder.nodes, X), bleb.distance_to_curve(recorder.nodes, X), atol=1e-12)
+
+
+def test_the_pressure_between_steps_is_read_from_the_steps_ends():
+    """The pressure measures of the samples between steps, read from the spline through those at the steps'
+    ends about them, against a pressure solve at each sample's interpolated state: the poroelastic cell's
+    first 0.4 s, its fastest (the front−rear difference rises to half its peak in 0.08 s), at the scene's
+    tolerance; fewer pressure solves than samples."""
+    bleb = load_script(ROOT / "demos" / "bleb.py")
+    built, sim, recorder = bleb.setup("poroelastic", "per-point", t_end=0.4)
+    solved = []
+
+    def at_each_sample(s):  # what a sample cost before: its own pressure solve
+        _, p = built.system.pressure()
+        inside, outside = recorder.regions_everywhere()
+        front, rear = recorder.probe.interpolate(np.stack([p, p]))[:, 0]
+        solved.append((p.ravel()[inside].mean() - p.ravel()[outside].mean(), front - rear))
+
+    recorder.observe(sim, every=0.01)
+    sim.observe(at_each_sample, every=0.01)
+    sim.advance_to(0.4)
+    jump, drop = recorder.pressure_history()
+    exact_jump, exact_drop = (np.array(c) for c in zip(*solved))
+    between = np.isnan(np.array([r[1] for r in recorder.rows]))
+    assert between.sum() > 30 and len(recorder.knots) < len(recorder.rows)  # most samples between steps
+    assert np.abs(drop - exact_drop).max() < 1e-4 * np.abs(exact_drop).max()
+    assert np.abs(jump - exact_jump).max() < 5e-4 * np.abs(exact_jump).max()  # the regions' nodes change by steps
+    assert np.array_equal(jump[~between], exact_jump[~between])  # at the run's own states: measured there
 
 
 @pytest.mark.parametrize("nproc", [1, 2])

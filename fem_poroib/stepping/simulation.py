@@ -67,6 +67,8 @@ class Simulation:
     dt_stable = property(lambda self: self.control.dt_stable)
     dt_changes = property(lambda self: self.control.changes)
     t_end = property(lambda self: self.progress.t_end)
+    # True while an observer is shown a state between two steps (dense output), not one the run stepped to
+    between_steps = property(lambda self: self._dense_t is not None)
     wall = property(lambda self: self.stopwatch.seconds)
 
     def stable_dt(self):  # the integrator's stability limit at the current state
