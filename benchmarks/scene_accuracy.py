@@ -9,13 +9,18 @@ crawling cell (`demos/crawl.py --model poroelastic`, two periods) it is the spee
 Each configuration is one run of the demo in a process of its own, one after the other, its
 ``wall_s`` the demo's stepping loop (samples included, mesh and compilation not).  The configurations:
 
-* **the bleb** at three resolutions, each the one before with twice the points on the membrane, the
-  cortex and the cytoskeleton's boundary and twice the grid points along each axis (the scene's 267 and
-  64², then 534 and 128², 1068 and 256²), and at the error-controlled scheme's tolerances;
-* **the crawl** at the scene's tolerance, looser and tighter; refined in both grid and mesh (128² and
-  the mesh of half the edge, 4.685 µm, with the active tension per link halved, which keeps the active
-  stress: a line of the network is crossed by twice as many links); and refined in one of them only
-  (96² and 128² on the scene's mesh, the finer mesh on the 64² grid), to tell which one moves it.
+* **the bleb** at three resolutions (four with ``--levels 4``), each the one before with twice the points
+  on the membrane, the cortex and the cytoskeleton's boundary and twice the grid points along each axis
+  (the scene's 267 and 64², then 534 and 128², 1068 and 256², 2136 and 512²), and at the
+  error-controlled scheme's tolerances;
+* **the crawl** at the scene's tolerance, looser and tighter; refined in both grid and mesh, twice (128²
+  and the mesh of half the edge, 4.685 µm, with the active tension per link halved, which keeps the
+  active stress: a line of the network is crossed by twice as many links; then 256², 2.3425 µm and a
+  quarter of it); and refined in one of them only (96² and 128² on the scene's mesh, the finer mesh on
+  the 64² grid), to tell which one moves it.
+
+A study hours long can be taken in parts: ``--runs DIR`` keeps every run's summary and takes one
+already there instead of running it, ``--resume REPORT`` takes the runs a saved report holds.
 
 The **reference** of an observable is its value at the finest resolution (refined in every respect) run at
 the tightest tolerance run there.  How converged it is, is told by ``reference_change``: the change of the
@@ -26,10 +31,12 @@ is below it, else it says that the reference cannot tell.
 
     .venv/bin/python benchmarks/scene_accuracy.py --json out/scene_accuracy/scene_accuracy.json --png out/scene_accuracy/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 2
+    .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 4 --resume out/scene_accuracy/bleb.json --runs out/scene_accuracy/runs --json out/scene_accuracy/bleb.json
     .venv/bin/python benchmarks/scene_accuracy.py --plot out/bleb.json out/crawl.json --png out/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
 """
 
+import contextlib
 import json
 import sys
 import tempfile
@@ -45,9 +52,11 @@ from fem_poroib.errors import check  # noqa: E402
 from fem_poroib.io import save_figure_atomic, save_json_atomic  # noqa: E402
 
 NEEDS = (1e-2, 1e-3)
-HALF_A = "networks.cytoskeleton.active={ A = 750.0, wavelength = 1200.0, period = 100.0 }"  # the scene's A/2
-BLEB_LEVELS = ((267, 64), (534, 128), (1068, 256))  # (points on each curve and the network's boundary, grid N)
-BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,)}  # per level; the scene's is 1e-2
+ACTIVE = "networks.cytoskeleton.active={{ A = {A}, wavelength = 1200.0, period = 100.0 }}"  # the scene's A 1500
+HALF_A, QUARTER_A = ACTIVE.format(A=750.0), ACTIVE.format(A=375.0)
+BLEB_LEVELS = ((267, 64), (534, 128), (1068, 256), (2136, 512))  # (points on each curve and the network's
+# boundary, grid N)
+BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,), 3: (1e-3,)}  # per level; the scene's is 1e-2
 BLEB_SCENE = (0, 1e-2)
 CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 µm, 64², rtol 4e-4
     ("64², edge 9.37", (), 4e-3), ("64², edge 9.37", (), 1e-3), ("64², edge 9.37", (), 4e-4),
@@ -55,10 +64,11 @@ CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 �
     ("96², edge 9.37", ("fluid.N=96",), 4e-4), ("128², edge 9.37", ("fluid.N=128",), 4e-4),
     ("64², edge 4.685, A/2", ("networks.cytoskeleton.h=4.685", HALF_A), 4e-4),
     ("128², edge 4.685, A/2", ("fluid.N=128", "networks.cytoskeleton.h=4.685", HALF_A), 4e-4),
+    ("256², edge 2.3425, A/4", ("fluid.N=256", "networks.cytoskeleton.h=2.3425", QUARTER_A), 4e-4),
 )
 CRAWL_SCENE = ("64², edge 9.37", 4e-4)
 # the crawl's refinement in both grid and mesh (the runs refined in one of them are rows beside it)
-CRAWL_LEVELS = ("64², edge 9.37", "128², edge 4.685, A/2")
+CRAWL_LEVELS = ("64², edge 9.37", "128², edge 4.685, A/2", "256², edge 2.3425, A/4")
 
 
 def peak_time(t, y):
@@ -73,14 +83,19 @@ def peak_time(t, y):
     return float(t[k] + shift * (t[k + 1] - t[k - 1]) / 2)
 
 
+def bleb_label(level):
+    points, N = BLEB_LEVELS[level]
+    return f"{points} points, {N}²"
+
+
 def bleb_run(level, rtol, t_end, folder, sample):
     points, N = BLEB_LEVELS[level]
     sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
             f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
-    s = run_demo("bleb.py", ["--model", "poroelastic", "--t-end", repr(t_end), "--sample", repr(sample), "--rtol",
+    s = kept_run("bleb.py", ["--model", "poroelastic", "--t-end", repr(t_end), "--sample", repr(sample), "--rtol",
                              repr(rtol), "--progress", "0", "--out", folder, *[f"--set={x}" for x in sets]],
-                 Path(folder) / f"bleb_{level}_{rtol:g}.json")
-    label = f"{points} points, {N}²"
+                 Path(folder) / f"bleb_{points}_{N}_{rtol:g}_{t_end:g}s_{sample:g}.json")
+    label = bleb_label(level)
     if s is None:
         return label, None
     h = s["history"]
@@ -89,9 +104,18 @@ def bleb_run(level, rtol, t_end, folder, sample):
                               "tip_um": s["tip_um"], "peak_time_s": peak_time(h["t"], h["pressure_drop"])}}
 
 
-def crawl_run(sets, rtol, periods, folder, index):
-    s = run_demo("crawl.py", ["--model", "poroelastic", "--periods", repr(periods), "--rtol", repr(rtol), "--progress",
-                              "0", "--out", folder, *[f"--set={x}" for x in sets]], Path(folder) / f"crawl_{index}.json")
+def kept_run(script, args, path):
+    """The demo's summary at ``path`` if a run kept it there already (``--runs``), else the demo run."""
+    if path.exists():
+        return json.loads(path.read_text())
+    return run_demo(script, args, path)
+
+
+def crawl_run(sets, rtol, periods, folder, label):
+    name = "".join(c if c.isalnum() or c == "." else "_" for c in label)
+    s = kept_run("crawl.py", ["--model", "poroelastic", "--periods", repr(periods), "--rtol", repr(rtol), "--progress",
+                              "0", "--out", folder, *[f"--set={x}" for x in sets]],
+                 Path(folder) / f"crawl_{name}_{rtol:g}_{periods:g}periods.json")
     if s is None:
         return None
     return {"wall_s": s["wall_s"], "steps": s["steps"], "values": {"speed_um_per_s": s["speed_um_per_s"]}}
@@ -223,13 +247,18 @@ def plot(rows, references, path):
 def main(argv=None):
     parser = ArgumentParser(prog="scene_accuracy.py", description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", choices=("bleb", "crawl"), default=["bleb", "crawl"])
-    parser.add_argument("--levels", type=int, choices=(2, 3), default=3, help="the bleb's resolutions (default 3)")
+    parser.add_argument("--levels", type=int, choices=(2, 3, 4), default=3, help="the bleb's resolutions (default 3; "
+                        "the fourth, 2136 points and 512², takes hours)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="runs side by side (2: their wall "
                         "times then share the machine)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
                         "tolerances (the interface, not the study)")
+    parser.add_argument("--resume", default=None, metavar="JSON", help="take the runs this report holds instead of "
+                        "running them again (a longer study goes on from a shorter one)")
+    parser.add_argument("--runs", default=None, metavar="DIR", help="keep each run's demo summary in this folder, "
+                        "and take a summary already there instead of running it again")
     parser.add_argument("--plot", nargs="+", default=None, metavar="JSON",
                         help="analyse these reports' runs again (e.g. the bleb's and the crawl's) instead of running; "
                         "with --png and --json, draw and save them together")
@@ -242,26 +271,32 @@ def main(argv=None):
             for scene in report["references"]:
                 r, references[scene], answers[scene] = analyse(scene, runs_of(report, scene))
                 rows += r
-    with tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_") as folder:
+    resumed = json.loads(Path(args.resume).read_text()) if args.resume else {"rows": []}
+    if args.runs:
+        Path(args.runs).mkdir(parents=True, exist_ok=True)
+    with (contextlib.nullcontext(args.runs) if args.runs else tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_")
+          ) as folder:
         if "bleb" in args.scenes and not args.plot:
             t_end, sample = (0.1, 0.01) if args.quick else (20.0, 0.01)
             plan = {0: (1e-2, 1e-3)} if args.quick else {k: v for k, v in BLEB_RTOLS.items() if k < args.levels}
-            runs, order = {}, []
-            configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols]
+            runs = runs_of(resumed, "bleb")
+            configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols
+                       if (bleb_label(level), rtol) not in runs]
             with ThreadPoolExecutor(args.jobs) as pool:
                 done = pool.map(lambda c: (c[1], *bleb_run(c[0], c[1], t_end, folder, sample)), configs)
                 for rtol, label, run in done:
                     check(run is not None, "bleb", "a run stopped unstable", (label, rtol))
                     runs[label, rtol] = run
-                    order += [label] if label not in order else []
                     say(f"bleb {label}, rtol {rtol:g}: " + ", ".join(f"{k} {v:.6g}" for k, v in run["values"].items())
                         + f"; {run['steps']} steps, {run['wall_s']:.1f} s")
             r, references["bleb"], answers["bleb"] = analyse("bleb", runs)
             rows += r
         if "crawl" in args.scenes and not args.quick and not args.plot:
-            runs = {}
-            for index, (label, sets, rtol) in enumerate(CRAWL_RUNS):
-                run = crawl_run(sets, rtol, 2.0, folder, index)
+            runs = runs_of(resumed, "crawl")
+            for label, sets, rtol in CRAWL_RUNS:
+                if (label, rtol) in runs:
+                    continue
+                run = crawl_run(sets, rtol, 2.0, folder, label)
                 check(run is not None, "crawl", "a run stopped unstable", (label, rtol))
                 runs[label, rtol] = run
                 say(f"crawl {label}, rtol {rtol:g}: speed {run['values']['speed_um_per_s']:.6g} µm/s; "

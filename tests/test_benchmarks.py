@@ -163,8 +163,8 @@ def test_ib2d_case_quick(tmp_path):
 
 
 def test_scene_accuracy_quick(tmp_path):
-    path = tmp_path / "scenes.json"
-    bench("scene_accuracy.py", "--quick", "--jobs", "2", "--json", str(path))
+    path, kept = tmp_path / "scenes.json", tmp_path / "runs"
+    bench("scene_accuracy.py", "--quick", "--jobs", "2", "--runs", str(kept), "--json", str(path))
     report = json.loads(path.read_text())
     rows = report["rows"]
     assert {"scene", "observable", "resolution", "rtol", "value", "reference", "error", "wall_s"} <= set(rows[0])
@@ -176,6 +176,16 @@ def test_scene_accuracy_quick(tmp_path):
     study = load_script(ROOT / "benchmarks" / "scene_accuracy.py")  # the figure from reports (in this process)
     assert study.main(["--plot", str(path), "--png", str(tmp_path / "scenes.png")]) == 0
     assert (tmp_path / "scenes.png").stat().st_size > 10_000
+    # a study taken in parts: the summaries kept in the folder, and the runs of a report, are not run again
+    summaries = sorted(kept.glob("bleb_267_64_*_0.1s_0.01.json"))
+    assert len(summaries) == 2
+    again = tmp_path / "again.json"
+    assert study.main(["--quick", "--runs", str(kept), "--json", str(again)]) == 0
+    assert json.loads(again.read_text())["rows"] == rows  # the same runs' numbers, wall times too
+    for f in summaries:
+        f.write_text("{}")  # no summary now: read, it would fail
+    assert study.main(["--quick", "--resume", str(path), "--runs", str(kept), "--json", str(again)]) == 0
+    assert json.loads(again.read_text())["rows"] == rows
 
 
 def test_scene_accuracy_reference_and_needs():
