@@ -57,7 +57,8 @@ class Simulation:
         self._dense_t = None  # the time of the interpolated state an observer is shown (None: the run's own)
         self.step_count = 0
         self.steps_run = 0  # steps taken by this object (not restored ones): what the timers cover
-        self.stopwatch = Stopwatch()  # seconds in the stepping loop (checkpoint writes and failure reports excluded)
+        # seconds in the stepping loop (observers, checkpoint writes and failure reports excluded)
+        self.stopwatch = Stopwatch()
         system.velocities(), system.state_check(), system.reset_timers()  # warm up: compile every kernel once
 
     # --- the clock (the step controller's) --------------------------------------------------------
@@ -151,7 +152,8 @@ class Simulation:
             with self.stopwatch.paused():
                 self.checkpoint(self.checkpoints.path)
         if observed:
-            self.observers.call_steps(self)
+            with self.stopwatch.paused():  # as the observers by time: the loop's wall is the stepping's own
+                self.observers.call_steps(self)
         if signum:
             with self.stopwatch.paused():
                 self.interrupts.stop(self, signum)
