@@ -100,6 +100,11 @@ def setup(model="poroelastic", reading="per-point", sets=(), integrator=None, t_
 #   area while its points are close enough together), and the longest free membrane segment
 #   against the grid spacing h: when the membrane loses more than 0.5% of its area the run
 #   reports the **leak onset**, and the figures up to it.
+#
+# A sample between two steps reads the geometric measures from the step's interpolated state; the
+# two pressure measures need a pressure solve (a stage's cost), so they are solved at the ends of
+# the steps about the samples and read at the samples from the cubic spline through them
+# (`Recorder.sample`; within 10⁻⁵ of the front−rear curve's maximum of a solve at every sample).
 
 # +
 LEAK = 0.5  # % of the membrane's area lost that marks the onset of leak
