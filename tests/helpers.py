@@ -1,6 +1,7 @@
 """Helpers shared by the tests: a central-difference force check, a demo launcher, a run's own lines
 on stderr, a folder's files, the end of a started run, tiny scenes (a network alone; a cell with a fluid)."""
 
+import json
 import os
 import signal
 import subprocess
@@ -73,6 +74,45 @@ def launch(args, nproc=1, timeout=600, oversubscribe=False):
         cmd = ["mpirun", "-n", str(nproc), *(["--oversubscribe"] if oversubscribe else []), *cmd]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
                           env=dict(os.environ, PYTHONPATH=str(ROOT)))
+
+
+_EACH = r"""
+import contextlib, io, json, os, sys
+from fem_poroib.cli import load_script, run_main
+path = sys.argv[1]
+if path == "fem-poroib":  # the command line's own entry
+    from fem_poroib.cli import main
+else:
+    main = load_script(path).main
+for argv in json.loads(sys.argv[2]):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            run_main(main, argv, prog=os.path.basename(path))
+            code = 0
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    print(json.dumps([code, out.getvalue(), err.getvalue()]), flush=True)
+"""
+
+
+def launch_each(script, cases, timeout=300):
+    """``python SCRIPT ARGS`` (``fem-poroib ARGS`` for ``script="fem-poroib"``) for each argument list of
+    ``cases``, in one process (each a process of its own would import dolfinx anew, seconds each): the
+    script's ``main`` through ``run_main``, as its own ``__main__`` calls it, so each case's exit status
+    and output are those of a process of its own.
+    The first case is also run as a process of its own and must agree (the real exit and stderr).
+    Returns one result per case (``returncode``, ``stdout``, ``stderr``)."""
+    cases = [[str(a) for a in args] for args in cases]
+    r = subprocess.run([sys.executable, "-c", _EACH, str(script), json.dumps(cases)], capture_output=True, text=True,
+                       timeout=timeout, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    lines = r.stdout.splitlines()
+    assert r.returncode == 0 and len(lines) == len(cases), r.stderr[-3000:]
+    results = [subprocess.CompletedProcess(args, code, out, err)
+               for args, (code, out, err) in zip(cases, map(json.loads, lines))]
+    alone = launch([*(["-m", "fem_poroib.cli"] if script == "fem-poroib" else [script]), *cases[0]], timeout=timeout)
+    assert (alone.returncode, alone.stderr) == (results[0].returncode, results[0].stderr), (alone.stderr, results[0])
+    return results
 
 
 def errors(r):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import launch
+from helpers import launch, launch_each
 from mpi4py import MPI
 
 from fem_poroib import radial
@@ -151,15 +151,14 @@ def test_bad_tolerances_are_refused():
         Simulation(system, "rkc2", dt=1e-3, atol=1e-3, t_end=1.0)
 
 
-@pytest.mark.parametrize("args, key", [(["--rtol", "0"], "time.rtol"), (["--rtol", "nan"], "time.rtol"),
-                                       (["--rtol", "1e-3", "--atol", "-1"], "time.atol"),
-                                       (["--rtol", "1e-3", "--atol", "1e6"], "atol"),
-                                       (["--atol", "1e-3"], "time.atol")])
-def test_bad_tolerances_on_the_command_line_are_one_line(args, key):
-    r = launch(["-m", "fem_poroib.cli", "run", DEMOS / "bleb_viscous_per_point.toml", "--t-end", "0.001",
-                "--progress", "0", "--checkpoint", "/tmp/never.npz", *args], timeout=300)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1 and key in lines[0] and "Traceback" not in r.stderr, r.stderr
+def test_bad_tolerances_on_the_command_line_are_one_line():
+    bad = [(["--rtol", "0"], "time.rtol"), (["--rtol", "nan"], "time.rtol"), (["--rtol", "1e-3", "--atol", "-1"], "time.atol"),
+           (["--rtol", "1e-3", "--atol", "1e6"], "atol"), (["--atol", "1e-3"], "time.atol")]
+    cases = [["run", DEMOS / "bleb_viscous_per_point.toml", "--t-end", "0.001", "--progress", "0", "--checkpoint",
+              "/tmp/never.npz", *args] for args, _ in bad]
+    for (args, key), r in zip(bad, launch_each("fem-poroib", cases)):
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and key in lines[0] and "Traceback" not in r.stderr, (args, r.stderr)
 
 
 def test_a_tolerance_that_cannot_be_met_stops_with_exit_3(tmp_path):

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
-from helpers import launch
+from helpers import launch, launch_each
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / "demos" / "ball_in_flow.py"
@@ -40,9 +40,9 @@ def test_immersed_ball_keeps_its_volume_and_both_turn_with_the_flow(runs):
 
 
 def test_bad_input_is_one_line(tmp_path):
-    for args, name in ((["--N", "15"], "N"), (["--U0", "-1"], "U0"), (["--dt", "0"], "dt"), (["--model", "x"], "--model"),
-                       (["--shape", "cube"], "--shape"), (["--grid", "slabs"], "--grid")):
-        r = launch([DEMO, *args, "--out", str(tmp_path)])
+    bad = ((["--N", "15"], "N"), (["--U0", "-1"], "U0"), (["--dt", "0"], "dt"), (["--model", "x"], "--model"),
+           (["--shape", "cube"], "--shape"), (["--grid", "slabs"], "--grid"))
+    for (args, name), r in zip(bad, launch_each(DEMO, [[*args, "--out", tmp_path] for args, _ in bad])):
         assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 
 

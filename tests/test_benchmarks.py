@@ -66,15 +66,17 @@ def test_stability_quick_predicts_the_measured_limit(tmp_path):
 
 
 def test_work_precision_quick(tmp_path):
-    """The report's interface: rows per integrator with N, dt, L2, wall_s; the headline keys."""
+    """The report's interface: rows per integrator with N, dt, L2, wall_s; the headline keys (the integrators
+    of the documented commands, backward Euler for the order and rkc2-layer for its own path; the schemes
+    themselves are tested in test_integrators.py)."""
     path = tmp_path / "wp.json"
-    bench("work_precision.py", "--quick", "--repeats", "1", "--json", str(path), "--csv", str(tmp_path / "wp.csv"),
-          "--png", str(tmp_path / "wp.png"))
+    only = ["explicit-euler", "backward-euler", "sdirk2", "rkc2-layer", "rkc2 (rtol)", "rkc2-split (rtol)",
+            "sdirk2 (rtol)"]
+    bench("work_precision.py", "--quick", "--only", *only, "--repeats", "1", "--json", str(path), "--csv",
+          str(tmp_path / "wp.csv"), "--png", str(tmp_path / "wp.png"))
     report = json.loads(path.read_text())
-    assert set(report["rows"]) == {"explicit-euler", "heun", "rkc2", "rkc2-layer", "rkc2-split", "backward-euler",
-                                   "sdirk2", "explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "rkc2-split (rtol)",
-                                   "sdirk2 (rtol)"}
-    sweeps = ("explicit-euler (rtol)", "heun (rtol)", "rkc2 (rtol)", "rkc2-split (rtol)", "sdirk2 (rtol)")
+    assert set(report["rows"]) == set(only)
+    sweeps = ("rkc2 (rtol)", "rkc2-split (rtol)", "sdirk2 (rtol)")
     for name in sweeps:  # the tolerance sweeps' rows
         assert all({"integrator", "rtol", "N", "L2", "wall_s", "steps", "rejected"} <= set(r)
                    for r in report["rows"][name])

@@ -8,7 +8,7 @@ import h5py
 import meshio
 import numpy as np
 import pytest
-from helpers import launch
+from helpers import launch, launch_each
 
 from fem_poroib.cli import load_script
 from fem_poroib.io.paraview import read_vti
@@ -178,16 +178,16 @@ def test_scene_values_can_be_changed_from_the_command_line(tmp_path):
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "links.k" in r.stderr
 
 
-@pytest.mark.parametrize("args, name", [(["--progress", "-1"], "progress"), (["--t-end", "inf"], "t-end"),
-                                        (["--dt", "0"], "dt"), (["--sample", "0"], "sample"),
-                                        (["--model", "solid"], "--model"), (["--reading", "x"], "--reading"),
-                                        (["--output-every", "0.075"], "output-every"),
-                                        (["--set", "fluid"], "set"), (["--set", "fluid.N=63"], "fluid.N")])
-def test_bad_input(tmp_path, args, name):
-    r = launch([ROOT / "demos" / "bleb.py", "--out", tmp_path, *args])
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and name in lines[0]
+BAD = [(["--progress", "-1"], "progress"), (["--t-end", "inf"], "t-end"), (["--dt", "0"], "dt"),
+       (["--sample", "0"], "sample"), (["--model", "solid"], "--model"), (["--reading", "x"], "--reading"),
+       (["--output-every", "0.075"], "output-every"), (["--set", "fluid"], "set"), (["--set", "fluid.N=63"], "fluid.N")]
+
+
+def test_bad_input(tmp_path):
+    for (args, name), r in zip(BAD, launch_each(ROOT / "demos" / "bleb.py", [["--out", tmp_path, *a] for a, _ in BAD])):
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and name in lines[0], (args, r.stderr)
 
 
 def test_cap_pressure_against_laplace():

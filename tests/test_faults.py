@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import finish
+from helpers import finish, launch_each
 from mpi4py import MPI
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -296,16 +296,17 @@ def _with_scalar(data, fault):
     return data
 
 
-@pytest.mark.parametrize("fault", list(BAD_SCALARS))
-def test_checkpoint_with_impossible_scalars_is_refused(checkpoints, tmp_path, fault):
+def test_checkpoint_with_impossible_scalars_is_refused(checkpoints, tmp_path):
     """A checkpoint holding dt = -1 printed 'dt = -1, -625 steps' and spun at full CPU; one without its
-    fingerprint raised a KeyError.  Each is refused in one line naming the entry and its value."""
-    bad = tmp_path / "bad.npz"
-    np.savez(bad, **_with_scalar(dict(np.load(checkpoints / "c.npz")), fault))
-    t0 = time.time()
-    one_line_error(radial("--t-end", "0.008", "--restart", str(bad), timeout=120), 2, "restart:",
-                   BAD_SCALARS[fault][1], str(bad))
-    assert time.time() - t0 < 60
+    fingerprint raised a KeyError.  Each is refused in one line naming the entry and its value (the ten
+    restarts in one process; one spinning would stop it at the timeout)."""
+    cases = []
+    for i, fault in enumerate(BAD_SCALARS):
+        bad = tmp_path / f"bad_{i}.npz"
+        np.savez(bad, **_with_scalar(dict(np.load(checkpoints / "c.npz")), fault))
+        cases.append(["--N", "32", "--t-end", "0.008", "--restart", str(bad)])
+    for fault, args, r in zip(BAD_SCALARS, cases, launch_each(DEMO, cases, timeout=180)):
+        one_line_error(r, 2, "restart:", BAD_SCALARS[fault][1], args[-1])
 
 
 @pytest.mark.parametrize("fault", ["no fingerprint", "dt", "steps half"])

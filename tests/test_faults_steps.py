@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import ROOT, TINY, launch
+from helpers import ROOT, TINY, launch, launch_each
 
 from fem_poroib.errors import InstabilityError, ParameterError
 from fem_poroib.radial import setup as radial_setup  # (not "setup": pytest would call it)
@@ -173,15 +173,14 @@ def test_a_stable_run_never_trips_the_growth_check():
 
 
 # --- runs too long to finish ---------------------------------------------------------------------
-@pytest.mark.parametrize("args, name", [
-    (["--dt", "5e-4", "--t-end", "1e300"], "dt"),  # "dt: 0.0005 makes 2e+303 steps from t = 0 to 1e+300"
-    (["--t-end", "1e300"], "dt"),  # auto: "dt: auto gives 0.0005 ..., 2e+303 steps to t = 1e+300"
-    (["--dt", "1e-300", "--t-end", "0.1"], "dt"),
-])
-def test_a_run_of_too_many_steps_is_refused(tmp_path, args, name):
-    r = launch([RADIAL, "--N", "32", *args, "--checkpoint", tmp_path / "c.npz"], timeout=300)
-    assert r.returncode == 2, r.stderr
-    assert one_line(r).split("error: ")[1].startswith(f"{name}:"), r.stderr
+def test_a_run_of_too_many_steps_is_refused(tmp_path):
+    bad = [(["--dt", "5e-4", "--t-end", "1e300"], "dt"),  # "dt: 0.0005 makes 2e+303 steps from t = 0 to 1e+300"
+           (["--t-end", "1e300"], "dt"),  # auto: "dt: auto gives 0.0005 ..., 2e+303 steps to t = 1e+300"
+           (["--dt", "1e-300", "--t-end", "0.1"], "dt")]
+    cases = [["--N", "32", *args, "--checkpoint", tmp_path / "c.npz"] for args, _ in bad]
+    for (args, name), r in zip(bad, launch_each(RADIAL, cases)):
+        assert r.returncode == 2, (args, r.stderr)
+        assert one_line(r).split("error: ")[1].startswith(f"{name}:"), (args, r.stderr)
 
 
 @pytest.mark.parametrize("options, cause", [

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import TINY_CELL, finish, launch
+from helpers import TINY_CELL, finish, launch, launch_each
 
 from fem_poroib.io.runs import load_run
 from fem_poroib.plot import Plane, polygon_areas, tetrahedra_section
@@ -138,7 +138,7 @@ def test_a_run_in_progress_is_drawn_up_to_its_latest_snapshot(tmp_path):
         finish(p, timeout=60)
 
 
-@pytest.mark.parametrize("args, line", [
+BAD_PLOTS = [
     (["nowhere"], "run: nowhere does not exist; give the --output folder of a run"),
     (["{cell}", "--field", "vorticity"],
      "field: this run has no field 'vorticity'; it has pressure, speed, velocity_x, velocity_y, none"),
@@ -150,9 +150,11 @@ def test_a_run_in_progress_is_drawn_up_to_its_latest_snapshot(tmp_path):
     (["{ball}", "--slice", "w=0.5"], "slice: must be AXIS=VALUE, AXIS x, y or z, VALUE in the box [0, 1] (got 'w=0.5')"),
     (["{ball}", "--slice", "z=3"], "slice: must be AXIS=VALUE, AXIS x, y or z, VALUE in the box [0, 1] (got 'z=3')"),
     (["{cell}", "--times", "soon"], "fem-poroib plot: error: argument --times: invalid float value: 'soon'"),
-], ids=["not-a-run", "field", "time", "slice-2d", "movie-suffix", "fps", "slice-axis", "slice-value", "times-word"])
-def test_bad_input_is_one_line_naming_the_option(runs, args, line):
-    args = [a.format(cell=runs / "cell", ball=runs / "ball") for a in args]
-    r = plot(*args)
-    assert r.returncode == 2 and r.stdout == "", r.stdout + r.stderr
-    assert r.stderr.splitlines() == [line if line.startswith("fem-poroib plot") else f"fem-poroib: error: {line}"]
+]
+
+
+def test_bad_input_is_one_line_naming_the_option(runs):
+    cases = [["plot", *(a.format(cell=runs / "cell", ball=runs / "ball") for a in args)] for args, _ in BAD_PLOTS]
+    for (args, line), r in zip(BAD_PLOTS, launch_each("fem-poroib", cases)):
+        assert r.returncode == 2 and r.stdout == "", (args, r.stdout + r.stderr)
+        assert r.stderr.splitlines() == [line if line.startswith("fem-poroib plot") else f"fem-poroib: error: {line}"]

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import launch
+from helpers import launch, launch_each
 
 from fem_poroib import radial
 from fem_poroib.reference import RadialExact
@@ -50,50 +50,50 @@ def test_serial_and_parallel_runs_agree(tmp_path):
     assert r2.stdout.count("L2/qmax") == 1
 
 
-@pytest.mark.parametrize(
-    "args, name",
-    [
-        (["--N", "7"], "N"),
-        (["--N", "8"], "N"),
-        (["--dt", "-1"], "dt"),
-        (["--t-end", "0"], "t-end"),
-        (["--kernel", "gauss"], "--kernel"),
-        (["--model", "rubber"], "--model"),
-        (["--save", "out.txt"], "save"),
-        (["--mu", "0"], "mu"),
-        (["--xi", "-1"], "xi"),
-        (["--mu-E", "0"], "mu_E"),
-        (["--lambda-E", "-0.1"], "lambda_E"),
-        (["--mesh", "no/such/file.msh"], "mesh"),
-        (["--mesh", "README.md"], "mesh"),
-        (["--mesh", "meshes/ball.geo"], "mesh"),
-        (["--t-end", "inf"], "t-end"),
-        (["--t-end", "nan"], "t-end"),
-        (["--dt", "nan"], "dt"),
-        (["--dt", "1e-300"], "dt"),
-        (["--dt", "0.5", "--t-end", "0.1"], "dt"),
-        (["--mu", "inf"], "mu"),
-        (["--xi", "1e-300"], "dt"),
-        (["--N", "100000"], "N"),
-        (["--save", "/proc/no/r.npz"], "save"),
-        (["--output", "/proc/no"], "output"),
-        (["--dim", "3", "--N", "256"], "N"),
-        (["--dim", "3", "--model", "spring"], "dim"),
-        (["--dim", "4"], "--dim"),
-        (["--integrator", "rk4"], "--integrator"),
-        (["--integrator", "sdirk2"], "dt"),
-        (["--integrator", "rkc2"], "dt"),
-        (["--adapt-every", "-1"], "adapt-every"),
-        (["--dt", "abc"], "dt"),
-        (["--grid", "slabs"], "--grid"),
-        (["--checkpoint", "run.h5"], "checkpoint"),
-    ],
-)
-def test_bad_input(args, name):
-    r = run(args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr
+BAD = [
+    (["--N", "7"], "N"),
+    (["--N", "8"], "N"),
+    (["--dt", "-1"], "dt"),
+    (["--t-end", "0"], "t-end"),
+    (["--kernel", "gauss"], "--kernel"),
+    (["--model", "rubber"], "--model"),
+    (["--save", "out.txt"], "save"),
+    (["--mu", "0"], "mu"),
+    (["--xi", "-1"], "xi"),
+    (["--mu-E", "0"], "mu_E"),
+    (["--lambda-E", "-0.1"], "lambda_E"),
+    (["--mesh", "no/such/file.msh"], "mesh"),
+    (["--mesh", "README.md"], "mesh"),
+    (["--mesh", "meshes/ball.geo"], "mesh"),
+    (["--t-end", "inf"], "t-end"),
+    (["--t-end", "nan"], "t-end"),
+    (["--dt", "nan"], "dt"),
+    (["--dt", "1e-300"], "dt"),
+    (["--dt", "0.5", "--t-end", "0.1"], "dt"),
+    (["--mu", "inf"], "mu"),
+    (["--xi", "1e-300"], "dt"),
+    (["--N", "100000"], "N"),
+    (["--save", "/proc/no/r.npz"], "save"),
+    (["--output", "/proc/no"], "output"),
+    (["--dim", "3", "--N", "256"], "N"),
+    (["--dim", "3", "--model", "spring"], "dim"),
+    (["--dim", "4"], "--dim"),
+    (["--integrator", "rk4"], "--integrator"),
+    (["--integrator", "sdirk2"], "dt"),
+    (["--integrator", "rkc2"], "dt"),
+    (["--adapt-every", "-1"], "adapt-every"),
+    (["--dt", "abc"], "dt"),
+    (["--grid", "slabs"], "--grid"),
+    (["--checkpoint", "run.h5"], "checkpoint"),
+]
+
+
+def test_bad_input():
+    """Each bad input is refused in one line naming it, exit 2, no traceback (the cases in one process)."""
+    for (args, name), r in zip(BAD, launch_each(DEMO, [args for args, _ in BAD])):
+        assert r.returncode == 2, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr, (args, r.stderr)
 
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
