@@ -31,7 +31,7 @@ is below it, else it says that the reference cannot tell.
 
     .venv/bin/python benchmarks/scene_accuracy.py --json out/scene_accuracy/scene_accuracy.json --png out/scene_accuracy/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 2
-    .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 4 --resume out/scene_accuracy/bleb.json --runs out/scene_accuracy/runs --json out/scene_accuracy/bleb.json
+    .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 4 --resume benchmarks/reports/scene_accuracy_bleb.json --runs out/scene_accuracy/runs --json out/scene_accuracy/bleb.json
     .venv/bin/python benchmarks/scene_accuracy.py --plot out/bleb.json out/crawl.json --png out/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
 """
