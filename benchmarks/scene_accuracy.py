@@ -7,7 +7,7 @@ through it and its two neighbours, so that its error is not the 0.01 s sample sp
 crawling cell (`demos/crawl.py --model poroelastic`, two periods) it is the speed over the two periods.
 
 Each configuration is one run of the demo in a process of its own, one after the other, its
-``wall_s`` the demo's stepping loop (samples included, mesh and compilation not).  The configurations:
+``wall_s`` the demo's stepping loop (samples, mesh and compilation not included).  The configurations:
 
 * **the bleb** at three resolutions (four with ``--levels 4``), each the one before with twice the points
   on the membrane, the cortex and the cytoskeleton's boundary and twice the grid points along each axis
@@ -107,7 +107,14 @@ def bleb_run(level, rtol, t_end, folder, sample):
 def kept_run(script, args, path):
     """The demo's summary at ``path`` if a run kept it there already (``--runs``), else the demo run."""
     if path.exists():
-        return json.loads(path.read_text())
+        try:
+            summary = json.loads(path.read_text())
+        except ValueError:
+            summary = None
+        check(isinstance(summary, dict) and {"wall_s", "steps"} <= set(summary), "runs",
+              "holds a file that is not a summary the demo wrote: remove it to run that configuration again",
+              str(path))
+        return summary
     return run_demo(script, args, path)
 
 
@@ -271,8 +278,16 @@ def main(argv=None):
             for scene in report["references"]:
                 r, references[scene], answers[scene] = analyse(scene, runs_of(report, scene))
                 rows += r
-    resumed = json.loads(Path(args.resume).read_text()) if args.resume else {"rows": []}
+    resumed = {"rows": []}
+    if args.resume:
+        try:
+            resumed = json.loads(Path(args.resume).read_text())
+        except (OSError, ValueError):
+            resumed = None
+        check(isinstance(resumed, dict) and isinstance(resumed.get("rows"), list), "resume",
+              "must be a report this script wrote (--json)", args.resume)
     if args.runs:
+        check(not Path(args.runs).exists() or Path(args.runs).is_dir(), "runs", "must be a folder", args.runs)
         Path(args.runs).mkdir(parents=True, exist_ok=True)
     with (contextlib.nullcontext(args.runs) if args.runs else tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_")
           ) as folder:

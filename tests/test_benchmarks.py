@@ -5,10 +5,12 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from helpers import launch
 
 from fem_poroib.cli import load_script
+from fem_poroib.errors import ParameterError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -188,6 +190,11 @@ def test_scene_accuracy_quick(tmp_path):
         f.write_text("{}")  # no summary now: read, it would fail
     assert study.main(["--quick", "--resume", str(path), "--runs", str(kept), "--json", str(again)]) == 0
     assert json.loads(again.read_text())["rows"] == rows
+    with pytest.raises(ParameterError, match="^runs: holds a file that is not a summary"):
+        study.main(["--quick", "--runs", str(kept)])
+    for bad in (tmp_path / "none.json", summaries[0]):
+        with pytest.raises(ParameterError, match="^resume: must be a report this script wrote"):
+            study.main(["--quick", "--resume", str(bad)])
 
 
 def test_scene_accuracy_reference_and_needs():
