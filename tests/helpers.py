@@ -92,7 +92,7 @@ for argv in json.loads(sys.argv[2]):
             code = 0
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    print(json.dumps([code, out.getvalue(), err.getvalue()]), flush=True)
+    print("launch_each:", json.dumps([code, out.getvalue(), err.getvalue()]), flush=True)
 """
 
 
@@ -101,17 +101,19 @@ def launch_each(script, cases, timeout=300):
     ``cases``, in one process (each a process of its own would import dolfinx anew, seconds each): the
     script's ``main`` through ``run_main``, as its own ``__main__`` calls it, so each case's exit status
     and output are those of a process of its own.
-    The first case is also run as a process of its own and must agree (the real exit and stderr).
+    The first case is also run as a process of its own and must agree (the real exit and output).
     Returns one result per case (``returncode``, ``stdout``, ``stderr``)."""
     cases = [[str(a) for a in args] for args in cases]
     r = subprocess.run([sys.executable, "-c", _EACH, str(script), json.dumps(cases)], capture_output=True, text=True,
                        timeout=timeout, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    lines = r.stdout.splitlines()
+    # (a library writing to the process's own stdout, below Python's, would not be captured per case)
+    lines = [line.split(" ", 1)[1] for line in r.stdout.splitlines() if line.startswith("launch_each: ")]
     assert r.returncode == 0 and len(lines) == len(cases), r.stderr[-3000:]
     results = [subprocess.CompletedProcess(args, code, out, err)
                for args, (code, out, err) in zip(cases, map(json.loads, lines))]
     alone = launch([*(["-m", "fem_poroib.cli"] if script == "fem-poroib" else [script]), *cases[0]], timeout=timeout)
-    assert (alone.returncode, alone.stderr) == (results[0].returncode, results[0].stderr), (alone.stderr, results[0])
+    first = results[0]
+    assert (alone.returncode, alone.stdout, alone.stderr) == (first.returncode, first.stdout, first.stderr), (alone, first)
     return results
 
 
