@@ -92,9 +92,9 @@ def setup(N=64, model="neo-hookean", kernel=DEFAULT_KERNEL, dt=None, problem=Non
     check(isinstance(N, int) and 16 <= N <= top and N % 2 == 0, "N",
           f"grid size must be an even integer in [16, {top}] in {dim}-D", N)
     net = network(problem, 1.0 / N, comm, mesh, turn)
-    force = elastic_force(model, net, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
-    if fluid:
+    if fluid:  # before the force, whose first build compiles for seconds: a bad viscosity is refused at once
         fluid = FluidCoupling.build(N, mu=mu, L=1.0, dim=dim, kernel=kernel, comm=comm, fft=fft, layout=grid)
+    force = elastic_force(model, net, mu_E=problem.mu_E, lambda_E=problem.lambda_E)
     system = PoroelasticSystem(net, [force], xi=problem.xi, fluid=fluid or None)
     stepper = get_integrator(integrator)
     if stepper.implicit:  # how the implicit ones treat the fluid

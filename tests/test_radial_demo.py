@@ -89,10 +89,13 @@ BAD = [
 
 
 def test_bad_input():
-    """Each bad input is refused in one line naming it, exit 2, no traceback (the cases in one process)."""
+    """Each bad input is refused in one line naming it, exit 2, no traceback (the cases in one process).
+    A step too large for the forces is found with the forces built, whose kernels compile on a machine's
+    first run and say so on a line of their own, once (not an error line: left out here, so that the
+    test does not depend on whether an earlier test compiled them)."""
     for (args, name), r in zip(BAD, launch_each(DEMO, [args for args, _ in BAD])):
         assert r.returncode == 2, (args, r.stderr)
-        lines = r.stderr.strip().splitlines()
+        lines = [ln for ln in r.stderr.strip().splitlines() if not ln.startswith("compiling ")]
         assert len(lines) == 1 and name in lines[0] and "Traceback" not in r.stderr, (args, r.stderr)
 
 
