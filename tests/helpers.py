@@ -76,41 +76,51 @@ def launch(args, nproc=1, timeout=600, oversubscribe=False):
                           env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
-_EACH = r"""
-import contextlib, io, json, os, sys
+_IN_ONE_PROCESS = r"""
+import contextlib, io, json, os, sys, traceback
 from fem_poroib.cli import load_script, run_main
-path = sys.argv[1]
-if path == "fem-poroib":  # the command line's own entry
-    from fem_poroib.cli import main
-else:
-    main = load_script(path).main
-for argv in json.loads(sys.argv[2]):
+mains = {}
+for path, argv in json.loads(sys.argv[1]):
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            run_main(main, argv, prog=os.path.basename(path))
+            if path not in mains:
+                if path == "fem-poroib":  # the command line's own entry
+                    from fem_poroib.cli import main as cli_main
+                    mains[path] = cli_main
+                else:
+                    mains[path] = load_script(path).main
+            run_main(mains[path], argv, prog=os.path.basename(path))
             code = 0
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
-    print("launch_each:", json.dumps([code, out.getvalue(), err.getvalue()]), flush=True)
+        except Exception:  # the script would not load: its traceback, as its own process would print it
+            traceback.print_exc()
+            code = 1
+    print("in_one_process:", json.dumps([code, out.getvalue(), err.getvalue()]), flush=True)
 """
 
 
-def launch_each(script, cases, timeout=300):
-    """``python SCRIPT ARGS`` (``fem-poroib ARGS`` for ``script="fem-poroib"``) for each argument list of
-    ``cases``, in one process (each a process of its own would import dolfinx anew, seconds each): the
-    script's ``main`` through ``run_main``, as its own ``__main__`` calls it, so each case's exit status
-    and output are those of a process of its own.
-    The first case is also run as a process of its own and must agree (the real exit and output).
-    Returns one result per case (``returncode``, ``stdout``, ``stderr``)."""
-    cases = [[str(a) for a in args] for args in cases]
-    r = subprocess.run([sys.executable, "-c", _EACH, str(script), json.dumps(cases)], capture_output=True, text=True,
+def in_one_process(calls, timeout=300):
+    """``python SCRIPT ARGS`` (``fem-poroib ARGS`` for ``SCRIPT = "fem-poroib"``) for each (script, argument
+    list) of ``calls``, all in one process (each a process of its own would import dolfinx anew, seconds
+    each): each script's ``main`` through ``run_main``, as its own ``__main__`` calls it, so a call's exit
+    status and output are those of a process of its own.  One result (``returncode``, ``stdout``,
+    ``stderr``) per call made; fewer if the process died before the end."""
+    calls = [[str(script), [str(a) for a in args]] for script, args in calls]
+    r = subprocess.run([sys.executable, "-c", _IN_ONE_PROCESS, json.dumps(calls)], capture_output=True, text=True,
                        timeout=timeout, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    # (a library writing to the process's own stdout, below Python's, would not be captured per case)
-    lines = [line.split(" ", 1)[1] for line in r.stdout.splitlines() if line.startswith("launch_each: ")]
-    assert r.returncode == 0 and len(lines) == len(cases), r.stderr[-3000:]
-    results = [subprocess.CompletedProcess(args, code, out, err)
-               for args, (code, out, err) in zip(cases, map(json.loads, lines))]
+    # (read from marked lines: a library writing to the process's own stdout, below Python's, cannot shift them)
+    lines = [line.split(" ", 1)[1] for line in r.stdout.splitlines() if line.startswith("in_one_process: ")]
+    return [subprocess.CompletedProcess(args, code, out, err)
+            for (_, args), (code, out, err) in zip(calls, map(json.loads, lines))]
+
+
+def launch_each(script, cases, timeout=300):
+    """:func:`in_one_process` of ``script`` with each argument list of ``cases``, every case made; the first
+    case is also run as a process of its own and must agree (the real exit and output)."""
+    results = in_one_process([(script, args) for args in cases], timeout)
+    assert len(results) == len(cases), f"{len(results)} of {len(cases)} cases of {script} made"
     alone = launch([*(["-m", "fem_poroib.cli"] if script == "fem-poroib" else [script]), *cases[0]], timeout=timeout)
     first = results[0]
     assert (alone.returncode, alone.stdout, alone.stderr) == (first.returncode, first.stdout, first.stderr), (alone, first)

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import in_one_process
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
@@ -133,36 +134,14 @@ _BATCH_HELP = {}  # (kind, name) -> the --help text, from _batch_help's one proc
 
 
 def _batch_help(wanted):
-    """Every script's and subcommand's --help in one process (each its own process would import dolfinx
-    anew: seconds each): a script is loaded and its main(["--help"]) called, argparse printing the help
-    and exiting; what fails here is left to help_flags, one process each."""
-    program = r"""
-import contextlib, io, json, sys
-from fem_poroib.cli import load_script, main as cli_main
-for kind, name in json.loads(sys.argv[1]):
-    out = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
-            if kind == "script":
-                load_script(name).main(["--help"])
-            else:
-                cli_main([*([name] if name else []), "--help"])
-        code = 0
-    except SystemExit as e:
-        code = e.code or 0
-    except BaseException:
-        code = 1
-    print(json.dumps([kind, name, code, out.getvalue()]), flush=True)
-"""
-    r = subprocess.run([sys.executable, "-c", program, json.dumps(sorted(wanted, key=str))], capture_output=True,
-                       text=True, timeout=300, cwd=ROOT, env=ENV)
-    for line in r.stdout.splitlines():
-        try:
-            kind, name, code, text = json.loads(line)
-        except ValueError:
-            continue
-        if code == 0 and "--help" in text:
-            _BATCH_HELP[kind, name] = text
+    """Every script's and subcommand's --help in one process (:func:`helpers.in_one_process`); what fails
+    there is left to help_flags, one process each."""
+    wanted = sorted(wanted, key=str)
+    calls = [(name, ["--help"]) if kind == "script" else ("fem-poroib", [*([name] if name else []), "--help"])
+             for kind, name in wanted]
+    for (kind, name), r in zip(wanted, in_one_process(calls)):
+        if r.returncode == 0 and "--help" in r.stdout:
+            _BATCH_HELP[kind, name] = r.stdout
 
 
 @functools.lru_cache(maxsize=None)
