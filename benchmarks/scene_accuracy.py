@@ -56,7 +56,9 @@ ACTIVE = "networks.cytoskeleton.active={{ A = {A}, wavelength = 1200.0, period =
 HALF_A, QUARTER_A = ACTIVE.format(A=750.0), ACTIVE.format(A=375.0)
 BLEB_LEVELS = ((267, 64), (534, 128), (1068, 256), (2136, 512))  # (points on each curve and the network's
 # boundary, grid N)
-BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,), 3: (1e-3,)}  # per level; the scene's is 1e-2
+BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,), 3: (1e-2,)}  # per level; the scene's is 1e-2
+# (the fourth level at the scene's: at the two coarsest levels 1e-2 and 1e-3 differ by at most 1.4e-5 of the
+# jump, 5e-5 of the tip and 1e-3 of the peak time, the levels by percent, and 1e-2 saves some of the hours)
 BLEB_SCENE = (0, 1e-2)
 CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 µm, 64², rtol 4e-4
     ("64², edge 9.37", (), 4e-3), ("64², edge 9.37", (), 1e-3), ("64², edge 9.37", (), 4e-4),
