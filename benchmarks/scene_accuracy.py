@@ -90,13 +90,16 @@ def bleb_label(level):
     return f"{points} points, {N}²"
 
 
-def bleb_run(level, rtol, t_end, folder, sample):
+def bleb_run(level, rtol, t_end, folder, sample, cut=None):
+    """One bleb run of the study (``cut``: another half-angle of the links' cut sector, benchmarks/bleb_cut.py)."""
     points, N = BLEB_LEVELS[level]
     sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
             f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
+    sets += [f"links.0.remove_sector={cut!r}"] if cut is not None else []
+    name = f"bleb_{points}_{N}_{rtol:g}_{t_end:g}s_{sample:g}" + (f"_cut{cut:.6f}" if cut is not None else "")
     s = kept_run("bleb.py", ["--model", "poroelastic", "--t-end", repr(t_end), "--sample", repr(sample), "--rtol",
                              repr(rtol), "--progress", "0", "--out", folder, *[f"--set={x}" for x in sets]],
-                 Path(folder) / f"bleb_{points}_{N}_{rtol:g}_{t_end:g}s_{sample:g}.json")
+                 Path(folder) / f"{name}.json")
     label = bleb_label(level)
     if s is None:
         return label, None
@@ -118,6 +121,22 @@ def kept_run(script, args, path):
               str(path))
         return summary
     return run_demo(script, args, path)
+
+
+def read_report(path, name, allowed):
+    """A saved report of this study (its rows), or the one-line error of the parameter ``name``."""
+    try:
+        report = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        report = None
+    check(isinstance(report, dict) and isinstance(report.get("rows"), list), name, allowed, path)
+    return report
+
+
+def make_runs_folder(path):
+    """The folder of ``--runs``, made if it is not there (a file of that name is refused)."""
+    check(not Path(path).exists() or Path(path).is_dir(), "runs", "must be a folder", path)
+    Path(path).mkdir(parents=True, exist_ok=True)
 
 
 def crawl_run(sets, rtol, periods, folder, label):
@@ -280,17 +299,10 @@ def main(argv=None):
             for scene in report["references"]:
                 r, references[scene], answers[scene] = analyse(scene, runs_of(report, scene))
                 rows += r
-    resumed = {"rows": []}
-    if args.resume:
-        try:
-            resumed = json.loads(Path(args.resume).read_text())
-        except (OSError, ValueError):
-            resumed = None
-        check(isinstance(resumed, dict) and isinstance(resumed.get("rows"), list), "resume",
-              "must be a report this script wrote (--json)", args.resume)
+    resumed = read_report(args.resume, "resume", "must be a report this script wrote (--json)") if args.resume \
+        else {"rows": []}
     if args.runs:
-        check(not Path(args.runs).exists() or Path(args.runs).is_dir(), "runs", "must be a folder", args.runs)
-        Path(args.runs).mkdir(parents=True, exist_ok=True)
+        make_runs_folder(args.runs)
     with (contextlib.nullcontext(args.runs) if args.runs else tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_")
           ) as folder:
         if "bleb" in args.scenes and not args.plot:

@@ -11,6 +11,7 @@ from helpers import launch
 
 from fem_poroib.cli import load_script
 from fem_poroib.errors import ParameterError
+from fem_poroib.scene import build, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -220,6 +221,60 @@ def test_scene_accuracy_reference_and_needs():
     assert answer["x"]["0.01"]["cheapest"]["resolution"] == "c"  # 0.15/16 = 0.94% off: only the finest is within
     runs[("c", 1e-3)]["values"]["x"] = 1.2  # changes of two signs: no extrapolation
     assert study.rows_of("demo", runs, ["a", "b", "c"])[1]["x"]["extrapolated"] is None
+
+
+def test_bleb_cut_counts_the_links_the_scene_cuts():
+    """The study's count of cut points and its narrowed and widened sectors are the links the scene
+    builder removes (the viscous scene: the poroelastic one's links, without its network)."""
+    cut = load_script(ROOT / "benchmarks" / "bleb_cut.py")
+    for points, sector_cut in ((267, 18), (534, 37)):
+        counts = []
+        for s in cut.sectors(points):
+            scene = load_scene(ROOT / "demos" / "bleb_viscous_per_point.toml",
+                               [("curves.membrane.points", str(points)), ("curves.cortex.points", str(points)),
+                                ("links.0.remove_sector", repr(s))])
+            n, ratio = cut.cut_ratio(points, s)
+            assert points - build(scene).links[0].n_links == n
+            assert math.isclose(ratio, n * (2 * math.pi / points) / (2 * cut.SECTOR))
+            counts.append(n)
+        assert counts == [sector_cut - 2, sector_cut, sector_cut + 2]  # one point fewer, more, on each side
+
+
+def test_bleb_cut_correction_recovers_a_smooth_limit():
+    """Levels whose values are a limit plus an h² term plus the cut's term: uncorrected they do not
+    extrapolate, corrected they give the limit and the order 2; a run between the levels is predicted."""
+    cut = load_script(ROOT / "benchmarks" / "bleb_cut.py")
+    study = load_script(ROOT / "benchmarks" / "scene_accuracy.py")
+    slope, limit = -40.0, -22.0
+    runs = {}
+    for points, N in [*study.BLEB_LEVELS[:3], (1602, 384)]:
+        h = 267 / points
+        value = limit + 0.8 * h ** 2 + slope * (cut.cut_ratio(points)[1] - 1)
+        label = f"{points} points, {N}²"
+        runs[label, points, N, 1e-2] = {"values": {"x": value}, "wall_s": 1.0, "steps": 1}
+    rows, refs, raw = cut.corrected(runs, {"x": {"slope": slope}})
+    assert raw["x"]["extrapolated"] is None  # the cut's term changes sign between the levels
+    assert math.isclose(refs["x"]["extrapolated"], limit) and math.isclose(refs["x"]["observed_order"], 2.0)
+    between = next(r for r in rows if not r["on_level"])
+    assert math.isclose(between["predicted"]["x"], between["corrected"]["x"])
+    nxt = refs["x"]["next_level"]  # the fourth level, as it would be run (its cut's term put back)
+    assert nxt["resolution"] == "2136 points, 512²"
+    assert math.isclose(nxt["value"], limit + 0.8 / 64 + slope * (cut.cut_ratio(2136)[1] - 1))
+
+
+def test_bleb_cut_quick(tmp_path):
+    path, kept = tmp_path / "cut.json", tmp_path / "runs"
+    bench("bleb_cut.py", "--quick", "--jobs", "2", "--runs", str(kept), "--json", str(path))
+    report = json.loads(path.read_text())
+    assert [r["cut_points"] for r in report["sensitivity"]["runs"]] == [16, 18, 20]
+    s = report["sensitivity"]["slopes"]["pressure_jump_change_percent"]
+    lo, _, hi = (r["values"]["pressure_jump_change_percent"] for r in report["sensitivity"]["runs"])
+    assert math.isclose(s["slope"], (hi - lo) / (report["sensitivity"]["runs"][2]["ratio"]
+                                                   - report["sensitivity"]["runs"][0]["ratio"]))
+    for r in report["rows"]:  # the committed report's runs, each corrected by the slopes measured
+        for name, v in r["values"].items():
+            slope = report["sensitivity"]["slopes"][name]["slope"]
+            assert math.isclose(r["corrected"][name], v - slope * (r["ratio"] - 1))
 
 
 def test_surface_cost_quick(tmp_path):
