@@ -488,6 +488,12 @@ class LinkSpec:
                        "point of a to the nearest point of b (nearest)", "", "index or nearest", "index")
     remove_sector: float = key("2-D: half-angle around θ = 0 (about a's centre) whose links are cut at t = 0",
                                "rad", "in [0, π]", 0.0)
+    cut_edge: str = key("2-D, with remove_sector: a link is cut when its point of a lies in the sector, so the cut "
+                        "is a whole number of a's points and its angle changes with their count (points); or a is a "
+                        "curve and each link keeps the share of its stiffness that its point's arc (halfway to each "
+                        "neighbour, in angle about a's centre) has outside the sector, so the cut is the sector at "
+                        "any point count (arc)", "",
+                        "points or arc", "points")
     remove_cap: dict = key("3-D: { axis = [x, y, z], half_angle = θ }: the links whose point of a is within θ of "
                            "the axis (about a's centre) are cut at t = 0 (the 3-D form of remove_sector)", "rad",
                            "a direction, θ in [0, pi]", None)
@@ -501,6 +507,7 @@ class LinkSpec:
         check(self.pairing in ("index", "nearest"), "links.pairing", 'must be "index" or "nearest"', self.pairing)
         check(is_real(self.remove_sector) and 0 <= self.remove_sector <= math.pi, "links.remove_sector",
               "must be a half-angle in [0, pi]", self.remove_sector)
+        check(self.cut_edge in ("points", "arc"), "links.cut_edge", 'must be "points" or "arc"', self.cut_edge)
         if self.remove_cap is not None:
             _cap("links.remove_cap", self.remove_cap)
 
@@ -601,6 +608,8 @@ class Scene:
             else:
                 check(link.remove_sector == 0, f"links[{i}].remove_sector", "is 2-D (in 3-D: remove_cap)",
                       link.remove_sector)
+                check(link.cut_edge == "points", f"links[{i}].cut_edge", '"arc" is 2-D (remove_cap cuts by points)',
+                      link.cut_edge)
         if self.fluid is None:
             for kind, c in [("curves", c) for c in self.curves] + [("surfaces", c) for c in self.surfaces]:
                 check(c.drag is not None, f"{kind}.{c.name}.motion", "a scene without fluid needs a drag", c.motion)
@@ -951,16 +960,34 @@ def _link_pairs(spec, a, b, comm):
             nearest = cKDTree(sb).query(sa)[1]
         pa, pb, xb = ia, ib[nearest], sb[nearest]
     xa = sa
-    keep = None
+    keep, weights = None, np.ones(len(pa))
     if spec.remove_sector > 0:
         c = a.center_ref
         theta = np.arctan2(sa[:, 1] - c[1], sa[:, 0] - c[0])
-        keep = np.abs(theta) >= spec.remove_sector
+        if spec.cut_edge == "arc":
+            check(isinstance(a, Curve), "links.cut_edge", '"arc" needs a curve as a (its points\' arcs)', spec.a)
+            weights = 1.0 - arc_inside(theta, spec.remove_sector)
+            keep = weights > 0
+        else:
+            keep = np.abs(theta) >= spec.remove_sector
     if spec.remove_cap is not None:
         keep = ~meshes.in_cap(sa, a.center_ref, spec.remove_cap["axis"], spec.remove_cap["half_angle"])
     if keep is not None:
-        pa, pb, xa, xb = pa[keep], pb[keep], xa[keep], xb[keep]
-    return pa, pb, xa, xb
+        pa, pb, xa, xb, weights = pa[keep], pb[keep], xa[keep], xb[keep], weights[keep]
+    return pa, pb, xa, xb, weights
+
+
+def arc_inside(theta, half_angle):
+    """The share of each point's arc of a closed curve inside the sector |θ| < half_angle: point i's arc runs
+    from halfway to point i − 1 to halfway to point i + 1 (in angle about the centre; either orientation)."""
+    gap = np.angle(np.exp(1j * (np.roll(theta, -1) - theta)))  # θ_{i+1} − θ_i, in (−π, π]
+    lo, hi = theta - 0.5 * np.roll(gap, 1), theta + 0.5 * gap
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    overlap = np.clip(np.minimum(hi, half_angle) - np.maximum(lo, -half_angle), 0.0, None)
+    if half_angle > np.pi / 2:  # an arc across θ = ±π, seen from the other side's 2π turn
+        overlap += np.clip(np.minimum(hi - 2 * np.pi, half_angle) - np.maximum(lo - 2 * np.pi, -half_angle), 0, None)
+        overlap += np.clip(np.minimum(hi + 2 * np.pi, half_angle) - np.maximum(lo + 2 * np.pi, -half_angle), 0, None)
+    return np.clip(overlap / (hi - lo), 0.0, 1.0)
 
 
 def check_surface_spacing(key, surface, grid_spacing):
@@ -1069,9 +1096,9 @@ def build(scene, comm=MPI.COMM_WORLD, fft="auto"):
     links = []
     for i, spec in enumerate(scene.links):
         a, b = structures[spec.a], structures[spec.b]
-        pa, pb, xa, xb = _link_pairs(spec, a, b, comm)
+        pa, pb, xa, xb, weights = _link_pairs(spec, a, b, comm)
         check_link_lengths(i, spec, xa, xb, grid_spacing)
-        link = Links(a, pa, b, pb, spec.k)
+        link = Links(a, pa, b, pb, spec.k, weights=None if np.all(weights == 1) else weights)
         links.append(link)
         forces.append(link)
     exact = []
@@ -1187,7 +1214,10 @@ def describe(built):
     for term in system.forces:
         what = type(term).__name__
         if term.acts_on is None and hasattr(term, "a"):
-            lines.append(f"force {what}: {term.n_links} links joining {term.a.name} to {term.b.name}, k = {term.k:g}")
+            part = int(np.sum(term.weights < 1))
+            lines.append(f"force {what}: {term.n_links} links joining {term.a.name} to {term.b.name}, k = {term.k:g}"
+                         + (f" ({part} partly cut: {', '.join(f'{w:.3g}' for w in term.weights[term.weights < 1])} of k)"
+                            if part else ""))
         elif term.acts_on is None:
             lines.append(f"force {what}: {term.n_links} links")
         elif isinstance(term, SurfaceForce):

@@ -1,5 +1,6 @@
 """Scenes: TOML round trip, refusal of bad scenes with key and line, building only what is listed."""
 
+import math
 import re
 from pathlib import Path
 
@@ -319,8 +320,8 @@ def test_set_none_removes_a_key(tmp_path):
                         "initial_layer, integrator, rtol, t_end"),
     ("curves.membrane.radiuss=none", "curves.membrane.radiuss: unknown key (--set curves.membrane.radiuss=none); "
                                      "allowed: boundary_of, center, motion, points, radius, tension"),
-    ("links.0.kk=none", "links.0.kk: unknown key (--set links.0.kk=none); allowed: a, b, k, max_initial_length, "
-                        "pairing, remove_cap, remove_sector"),
+    ("links.0.kk=none", "links.0.kk: unknown key (--set links.0.kk=none); allowed: a, b, cut_edge, k, "
+                        "max_initial_length, pairing, remove_cap, remove_sector"),
     ("flud=none", "flud: unknown key (--set flud=none); allowed: adhesions, curves, fluid, links, name, networks, "
                   "surfaces, time"),
     ("curves.membrame=none", "set: curves.membrame: the scene has no 'membrame' here (got 'none')"),
@@ -466,3 +467,60 @@ def test_a_bad_set_value_is_blamed_on_the_command_line():
     with pytest.raises(ParameterError) as info:
         load_scene(DEMOS / "bleb_viscous_per_point.toml", [("time.integrator", '"rk4"')])
     assert "(--set time.integrator=\"rk4\")" in str(info.value) and "line" not in str(info.value)
+
+
+@pytest.mark.parametrize("points", [267, 534, 1068, 400, 2136])
+def test_an_arc_cut_is_the_sector_at_any_point_count(points):
+    """links.cut_edge = "arc": the cut's share of the circle is the sector's, whatever the point count
+    (the points' cut is 0.981 of it at 267 points and 1.008 at 534); the links left are the scene's."""
+    sector = 11 * np.pi / 160
+    built = build(load_scene(DEMOS / "bleb_viscous_per_point.toml", [
+        ("curves.membrane.points", str(points)), ("curves.cortex.points", str(points)),
+        ("links.0.cut_edge", '"arc"')]), MPI.COMM_WORLD)
+    w = built.links[0].weights
+    assert math.isclose((points - w.sum()) * 2 * np.pi / points, 2 * sector, rel_tol=1e-12)
+    assert np.sum(w < 1) == 2 and np.all(w > 0)  # a partial link at each edge, the rest whole
+    by_points = build(load_scene(DEMOS / "bleb_viscous_per_point.toml", [
+        ("curves.membrane.points", str(points)), ("curves.cortex.points", str(points))]), MPI.COMM_WORLD)
+    assert abs(by_points.links[0].n_links - built.links[0].n_links) <= 2  # an edge point more or fewer each side
+
+
+def test_the_arc_cut_of_any_curve_and_sector():
+    """The shares cut add up to the sector's angle on an uneven curve, either way round, and for a
+    sector across θ = ±π; the link force with weights is still the energy's derivative."""
+    from fem_poroib.forces import Links
+    from fem_poroib.scene import arc_inside
+    from fem_poroib.structures import Curve
+
+    rng = np.random.default_rng(3)
+    theta = np.sort(rng.uniform(-np.pi, np.pi, 97))
+    arc = 0.5 * (np.diff(np.r_[theta[-1] - 2 * np.pi, theta]) + np.diff(np.r_[theta, theta[0] + 2 * np.pi]))
+    for half in (0.3, 1.2, 2.9, np.pi):
+        for order in (slice(None), slice(None, None, -1)):
+            cut = arc_inside(theta[order], half) * arc[order]
+            assert math.isclose(cut.sum(), 2 * half, rel_tol=1e-12), (half, order)
+    a = Curve.circle([2.0, 2.0], 1.0, 12)
+    b = Curve.circle([2.0, 2.0], 0.9, 12)
+    b.X = b.X + rng.normal(scale=0.05, size=b.X.shape)
+    w = rng.uniform(0.1, 1.0, 12)
+    links = Links(a, np.arange(12), b, np.arange(12), 7.0, weights=w)
+    F = links.compute()[b].copy()
+    X, h = b.X.copy(), 1e-6
+    for j in (0, 5):
+        b.X = X.copy(); b.X[j, 0] += h
+        up = links.energy()
+        b.X = X.copy(); b.X[j, 0] -= h
+        down = links.energy()
+        assert math.isclose(F[j, 0], -(up - down) / (2 * h), rel_tol=1e-6)
+    b.X = X
+    with pytest.raises(ParameterError, match=r"^weights: must be one factor in \[0, 1\] of k per link"):
+        Links(a, np.arange(12), b, np.arange(12), 7.0, weights=np.full(12, 1.5))
+
+
+def test_an_arc_cut_needs_a_curve():
+    with pytest.raises(ParameterError, match=r'^links.cut_edge: "arc" needs a curve as a'):
+        build(load_scene(ROOT / "docs" / "tutorials" / "capsule_cell.toml", [
+            ("links.1.a", '"cytoskeleton"'), ("links.1.b", '"cortex"'), ("links.1.remove_sector", "0.5"),
+            ("links.1.cut_edge", '"arc"')]), MPI.COMM_WORLD)
+    with pytest.raises(ParameterError, match=r'^links.cut_edge: must be "points" or "arc"'):
+        load_scene(DEMOS / "bleb_viscous_per_point.toml", [("links.0.cut_edge", '"angle"')])

@@ -45,6 +45,9 @@ def test_a_3d_scene_loads_dumps_and_reads_back(tmp_path):
     (lambda t: t.replace("dim = 3\n", ""), r"surfaces\.cortex: is 3-D in a 2-D scene \(fluid\.dim\)"),
     (lambda t: t.replace("remove_cap = { axis = [0.0, 0.0, 1.0], half_angle = 0.5 }", "remove_sector = 0.5"),
      r"links\[0\]\.remove_sector: is 2-D \(in 3-D: remove_cap\)"),
+    (lambda t: t.replace("remove_cap = { axis = [0.0, 0.0, 1.0], half_angle = 0.5 }",
+                         "remove_cap = { axis = [0.0, 0.0, 1.0], half_angle = 0.5 }\ncut_edge = \"arc\""),
+     r'links\[0\]\.cut_edge: "arc" is 2-D \(remove_cap cuts by points\)'),
     (lambda t: t.replace("remove_cap = { axis = [0.0, 0.0, 1.0]", "remove_cap = { axis = [0.0, 0.0, 0.0]"),
      r"links\.remove_cap\.axis: must be a direction"),
     (lambda t: t.replace("radius = 1.0\nh = 0.1", "radius = 1.8\nh = 0.1"), "built"),  # links too long

@@ -40,7 +40,8 @@ class Links:
     stiffness of the force density on side a, F_a = k (X_b − X_a); the nodal force on a is
     F̃_a = k w_a (X_b − X_a) (w_a the point's quadrature weight: a curve's ds, a network's dA, a
     surface's dA) and the one on b is −F̃_a, so the two spread forces cancel exactly (eq. 60) whatever
-    the two sides' weights: the density on b is k (w_a/w_b) (X_a − X_b).
+    the two sides' weights: the density on b is k (w_a/w_b) (X_a − X_b).  ``weights`` (one per link, in
+    [0, 1]; default 1) scales link j's k: a link partly cut keeps that share of its stiffness.
 
     A side is a :class:`~fem_poroib.structures.Curve` (indices are curve points, held on every rank)
     or a distributed structure, a :class:`~fem_poroib.structures.Network` or
@@ -52,11 +53,14 @@ class Links:
     side's lumped areas, are sums over cells in the partition's order: equal to rounding) (collective).
     """
 
-    def __init__(self, a, ia, b, ib, k):
+    def __init__(self, a, ia, b, ib, k, weights=None):
         check(is_real(k) and k >= 0, "k", "link stiffness must be finite and >= 0", k)
         ia, ib = np.asarray(ia, dtype=np.int64), np.asarray(ib, dtype=np.int64)
         if ia.shape != ib.shape or ia.ndim != 1:
             raise ParameterError("links", "the two index lists must have the same length", (ia.shape, ib.shape))
+        w = np.ones(ia.size) if weights is None else np.asarray(weights, dtype=float)
+        check(w.shape == ia.shape and bool(np.all((w >= 0) & (w <= 1))), "weights",
+              "must be one factor in [0, 1] of k per link", w.shape)
         check(a.dim == b.dim, "links", f"must join structures of one dimension (a is {a.dim}-D, b is {b.dim}-D)",
               (a.dim, b.dim))
         self.a, self.b, self.k = a, b, float(k)
@@ -86,7 +90,8 @@ class Links:
             self._mine[side] = mine
         self.n_links = ia.size
         wa = a.ds if isinstance(a, Curve) else a.dA
-        self._kw = np.ascontiguousarray(self.k * self._ends("a", wa[:, None])[:, 0])
+        self.weights = w  # link j's stiffness is k weights[j] (a link partly cut: scene's links.cut_edge)
+        self._kw = np.ascontiguousarray(self.k * w * self._ends("a", wa[:, None])[:, 0])
         self._P = {side: np.zeros((self.n_links, self.dim)) for side in ("a", "b")}
         self._out = None
 
@@ -121,7 +126,10 @@ class Links:
         return np.linalg.norm(Pb - Pa, axis=1)
 
     def fingerprint(self):
-        return {"k": self.k, "links": self.n_links, "a": self.a.name, "b": self.b.name}
+        out = {"k": self.k, "links": self.n_links, "a": self.a.name, "b": self.b.name}
+        if np.any(self.weights != 1):
+            out["weights_sum"] = float(self.weights.sum())
+        return out
 
     def energy(self):
         """Σ_links (k w_a / 2) |X_a − X_b|² (collective with a distributed side)."""
