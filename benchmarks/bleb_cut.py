@@ -12,7 +12,9 @@ This study measures the observables' **sensitivity to the cut**: at one resoluti
 study's levels, by default the second, 534 points on 128²) it runs the bleb with the sector as it is,
 narrowed by one point on each side and widened by one (the half-angle set halfway between two
 points' angles), and takes the slope of each observable against the cut's arc over the sector's
-(the two one-sided slopes are given too: their difference says how linear it is).  Each run of the
+(the two one-sided slopes are given too: their difference says how linear it is).  With ``--arc``, the runs
+of ``scene_accuracy.py --cut-edge arc`` (links.cut_edge = "arc": the links at the sector's edges keep the
+share of their stiffness outside it) are measured against the corrected extrapolation.  Each run of the
 resolution study (a report of ``scene_accuracy.py``, and the summaries kept in ``--runs`` of runs
 between its levels) is then **corrected to the sector's arc**, value − slope · (ratio − 1), and the
 corrected levels are extrapolated as the study does (Richardson from the observed ratio of the
@@ -21,6 +23,7 @@ value against what the extrapolation predicts at its resolution (the error taken
 observed order of the point spacing).
 
     .venv/bin/python benchmarks/bleb_cut.py --report benchmarks/reports/scene_accuracy_bleb.json --runs out/scene_accuracy/runs --json out/bleb_cut/bleb_cut.json
+    .venv/bin/python benchmarks/bleb_cut.py --report out/scene_accuracy/bleb.json --runs out/scene_accuracy/runs --arc out/scene_accuracy/bleb_arc.json --json out/bleb_cut/bleb_cut.json
     .venv/bin/python benchmarks/bleb_cut.py --quick --json out/bleb_cut/quick.json
 """
 
@@ -178,6 +181,8 @@ def main(argv=None):
                         help="the resolution study's report (scene_accuracy.py --json) to correct")
     parser.add_argument("--runs", default=None, metavar="DIR", help="the resolution study's kept summaries (its "
                         "--runs: runs between its levels among them), where this study keeps its own runs too")
+    parser.add_argument("--arc", default=None, metavar="JSON", help="a report of scene_accuracy.py --cut-edge arc: "
+                        "its runs' errors against the corrected extrapolation")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)
     parser.add_argument("--json", default=None)
     parser.add_argument("--quick", action="store_true", help="the sensitivity at the scene's resolution over 0.1 s "
@@ -185,6 +190,12 @@ def main(argv=None):
     args = parser.parse_args(argv)
     say = printer()
     report = study.read_report(args.report, "report", "must be a report of scene_accuracy.py (--json)")
+    check(report.get("cut_edge", "points") == "points", "report", "must be of the points' cut (not --cut-edge arc)",
+          args.report)
+    arc = study.read_report(args.arc, "arc", "must be a report of scene_accuracy.py --cut-edge arc") if args.arc \
+        else None
+    check(arc is None or arc.get("cut_edge") == "arc", "arc", "must be a report of scene_accuracy.py --cut-edge arc",
+          args.arc)
     if args.runs:
         study.make_runs_folder(args.runs)
     level, t_end = (0, 0.1) if args.quick else (args.level, 20.0)
@@ -211,10 +222,20 @@ def main(argv=None):
         if "next_level" in ref:
             n = ref["next_level"]
             say(f"  predicted at {n['resolution']}: {n['value']:.6g} ({n['corrected']:.6g} corrected)")
+    arc_rows = []
+    for r in arc["rows"] if arc else ():
+        x = refs.get(r["observable"], {}).get("extrapolated")
+        if r["scene"] != "bleb" or x is None:
+            continue
+        arc_rows.append({k: r[k] for k in ("observable", "resolution", "rtol", "value", "wall_s", "steps")}
+                        | {"error_vs_corrected_extrapolation": abs(r["value"] - x) / abs(x)})
+        if r["rtol"] == min(q["rtol"] for q in arc["rows"] if q["resolution"] == r["resolution"]):
+            say(f"arc cut, {r['resolution']}, rtol {r['rtol']:g}: {r['observable']} {r['value']:.6g}, "
+                f"{arc_rows[-1]['error_vs_corrected_extrapolation']:.2%} from the corrected extrapolation")
     if args.json:
         save_json_atomic(args.json, {"sector": SECTOR, "quick": args.quick, "report": args.report,
                                      "sensitivity": sens, "rows": rows, "references": refs,
-                                     "uncorrected_references": raw_refs})
+                                     "uncorrected_references": raw_refs, "arc": arc_rows})
         say(f"wrote {args.json}")
     return 0
 

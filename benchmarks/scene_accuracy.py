@@ -19,6 +19,11 @@ Each configuration is one run of the demo in a process of its own, one after the
   quarter of it); and refined in one of them only (96² and 128² on the scene's mesh, the finer mesh on
   the 64² grid), to tell which one moves it.
 
+The bleb's cut (its membrane–cortex links in the sector |θ| < 11π/160) is a whole number of points,
+0.981 to 1.008 of the sector over these levels, and its observables follow the cut's width
+(``benchmarks/bleb_cut.py``); ``--cut-edge arc`` runs the levels with ``links.0.cut_edge = "arc"``, whose
+cut is the sector at every level.
+
 A study hours long can be taken in parts: ``--runs DIR`` keeps every run's summary and takes one
 already there instead of running it, ``--resume REPORT`` takes the runs a saved report holds.
 
@@ -32,6 +37,7 @@ is below it, else it says that the reference cannot tell.
     .venv/bin/python benchmarks/scene_accuracy.py --json out/scene_accuracy/scene_accuracy.json --png out/scene_accuracy/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 2
     .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --levels 4 --resume benchmarks/reports/scene_accuracy_bleb.json --runs out/scene_accuracy/runs --json out/scene_accuracy/bleb.json
+    .venv/bin/python benchmarks/scene_accuracy.py --scenes bleb --cut-edge arc --runs out/scene_accuracy/runs --json out/scene_accuracy/bleb_arc.json
     .venv/bin/python benchmarks/scene_accuracy.py --plot out/bleb.json out/crawl.json --png out/scene_accuracy.png
     .venv/bin/python benchmarks/scene_accuracy.py --quick --json out/scene_accuracy/quick.json
 """
@@ -90,13 +96,16 @@ def bleb_label(level):
     return f"{points} points, {N}²"
 
 
-def bleb_run(level, rtol, t_end, folder, sample, cut=None):
-    """One bleb run of the study (``cut``: another half-angle of the links' cut sector, benchmarks/bleb_cut.py)."""
+def bleb_run(level, rtol, t_end, folder, sample, cut=None, cut_edge="points"):
+    """One bleb run of the study (``cut``: another half-angle of the links' cut sector, benchmarks/bleb_cut.py;
+    ``cut_edge``: the scene's links.cut_edge)."""
     points, N = BLEB_LEVELS[level]
     sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
             f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
     sets += [f"links.0.remove_sector={cut!r}"] if cut is not None else []
-    name = f"bleb_{points}_{N}_{rtol:g}_{t_end:g}s_{sample:g}" + (f"_cut{cut:.6f}" if cut is not None else "")
+    sets += ['links.0.cut_edge="arc"'] if cut_edge == "arc" else []
+    name = f"bleb_{points}_{N}_{rtol:g}_{t_end:g}s_{sample:g}" + (f"_cut{cut:.6f}" if cut is not None else "") \
+        + ("_arc" if cut_edge == "arc" else "")
     s = kept_run("bleb.py", ["--model", "poroelastic", "--t-end", repr(t_end), "--sample", repr(sample), "--rtol",
                              repr(rtol), "--progress", "0", "--out", folder, *[f"--set={x}" for x in sets]],
                  Path(folder) / f"{name}.json")
@@ -279,6 +288,9 @@ def main(argv=None):
                         "the fourth, 2136 points and 512², takes hours)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="runs side by side (2: their wall "
                         "times then share the machine)")
+    parser.add_argument("--cut-edge", choices=("points", "arc"), default="points", help="the bleb's links.cut_edge "
+                        "(arc: its cut is the sector at every level, not a whole number of points; "
+                        "benchmarks/bleb_cut.py)")
     parser.add_argument("--json", default=None)
     parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="the bleb to 0.1 s at its scene's resolution, two "
@@ -301,6 +313,8 @@ def main(argv=None):
                 rows += r
     resumed = read_report(args.resume, "resume", "must be a report this script wrote (--json)") if args.resume \
         else {"rows": []}
+    check(not args.resume or resumed.get("cut_edge", "points") == args.cut_edge, "resume", f"holds runs of links.cut_edge = "
+          f"{resumed.get('cut_edge', 'points')!r}, not of --cut-edge {args.cut_edge}", args.resume)
     if args.runs:
         make_runs_folder(args.runs)
     with (contextlib.nullcontext(args.runs) if args.runs else tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_")
@@ -312,7 +326,8 @@ def main(argv=None):
             configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols
                        if (bleb_label(level), rtol) not in runs]
             with ThreadPoolExecutor(args.jobs) as pool:
-                done = pool.map(lambda c: (c[1], *bleb_run(c[0], c[1], t_end, folder, sample)), configs)
+                done = pool.map(lambda c: (c[1], *bleb_run(c[0], c[1], t_end, folder, sample, cut_edge=args.cut_edge)),
+                                configs)
                 for rtol, label, run in done:
                     check(run is not None, "bleb", "a run stopped unstable", (label, rtol))
                     runs[label, rtol] = run
@@ -352,7 +367,8 @@ def main(argv=None):
                 say(f"  within {need:.1%}: " + (f"{c['resolution']}, rtol {c['rtol']:g}: {c[key]:.2%} in "
                                                   f"{c['wall_s']:.1f} s" if c else a["why"]))
     if args.json:
-        save_json_atomic(args.json, {"rows": rows, "references": references, "needs": answers})
+        save_json_atomic(args.json, {"cut_edge": args.cut_edge, "rows": rows, "references": references,
+                                     "needs": answers})
         say(f"wrote {args.json}")
     if args.png:
         plot(rows, references, args.png)

@@ -196,6 +196,9 @@ def test_scene_accuracy_quick(tmp_path):
     for bad in (tmp_path / "none.json", summaries[0]):
         with pytest.raises(ParameterError, match="^resume: must be a report this script wrote"):
             study.main(["--quick", "--resume", str(bad)])
+    assert report["cut_edge"] == "points"  # a study of the arc cut does not go on from it
+    with pytest.raises(ParameterError, match="^resume: holds runs of links.cut_edge = 'points', not of --cut-edge arc"):
+        study.main(["--quick", "--cut-edge", "arc", "--resume", str(path)])
 
 
 def test_scene_accuracy_reference_and_needs():
@@ -275,6 +278,22 @@ def test_bleb_cut_quick(tmp_path):
         for name, v in r["values"].items():
             slope = report["sensitivity"]["slopes"][name]["slope"]
             assert math.isclose(r["corrected"][name], v - slope * (r["ratio"] - 1))
+    study = load_script(ROOT / "benchmarks" / "bleb_cut.py")  # the arc cut's runs against the correction
+    committed = json.loads((ROOT / "benchmarks" / "reports" / "scene_accuracy_bleb.json").read_text())
+    arc = tmp_path / "arc.json"
+    arc.write_text(json.dumps(committed | {"cut_edge": "arc"}))
+    assert study.main(["--quick", "--runs", str(kept), "--arc", str(arc), "--json", str(path)]) == 0
+    again = json.loads(path.read_text())
+    extrapolated = {n for n, ref in again["references"].items() if ref["extrapolated"] is not None}
+    assert extrapolated and {r["observable"] for r in again["arc"]} == extrapolated  # the rest: nothing to measure by
+    for r in again["arc"]:
+        x = again["references"][r["observable"]]["extrapolated"]
+        assert math.isclose(r["error_vs_corrected_extrapolation"], abs(r["value"] - x) / abs(x))
+    with pytest.raises(ParameterError, match="^arc: must be a report of scene_accuracy.py --cut-edge arc"):
+        study.main(["--quick", "--runs", str(kept), "--arc", str(ROOT / "benchmarks" / "reports" /
+                                                                   "scene_accuracy_bleb.json")])
+    with pytest.raises(ParameterError, match="^report: must be of the points' cut"):
+        study.main(["--quick", "--runs", str(kept), "--report", str(arc)])
 
 
 def test_surface_cost_quick(tmp_path):
