@@ -69,7 +69,7 @@ def sectors(points):
     inside = a[a < SECTOR]
     outside = a[a >= SECTOR]
     check(len(inside) >= 2, "level", "needs at least two distinct angles inside the sector", points)
-    return (0.5 * (inside[-2] + inside[-1]), SECTOR, 0.5 * (outside[0] + outside[1]))
+    return (float(0.5 * (inside[-2] + inside[-1])), SECTOR, float(0.5 * (outside[0] + outside[1])))  # (numpy 2's repr)
 
 
 def sensitivity(level, rtol, t_end, folder, jobs):
