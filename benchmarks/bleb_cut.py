@@ -129,10 +129,10 @@ def resolution_runs(report, runs_folder):
     return out
 
 
-def corrected(runs, slopes):
+def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
     """Each run with its cut's ratio and its values corrected to the sector's arc; the corrected levels
     extrapolated (scene_accuracy.rows_of), and each run between the levels against the prediction."""
-    level_labels = [study.bleb_label(k) for k in range(len(study.BLEB_LEVELS))]
+    level_labels = [study.bleb_label(k) for k in range(levels)]  # the rest: runs to check the prediction by
     rows, fixed = [], {}
     for (label, points, N, rtol), run in sorted(runs.items(), key=lambda kv: (kv[0][1], -kv[0][3])):
         n, ratio = cut_ratio(points)
@@ -162,7 +162,8 @@ def corrected(runs, slopes):
     for name, ref in refs.items():  # what the next level should give, corrected and as it will be run
         finest = [p for p, _ in study.BLEB_LEVELS].index(next(r["points"] for r in rows if r["on_level"] and
                                                               r["resolution"] == ref["resolution"]))
-        if ref["extrapolated"] is None or finest + 1 == len(study.BLEB_LEVELS):
+        if ref["extrapolated"] is None or finest + 1 == len(study.BLEB_LEVELS) or any(
+                r["points"] == study.BLEB_LEVELS[finest + 1][0] for r in rows):  # run: a row of its own
             continue
         points, N = study.BLEB_LEVELS[finest + 1]
         x = ref["extrapolated"]
@@ -183,6 +184,8 @@ def main(argv=None):
                         "--runs: runs between its levels among them), where this study keeps its own runs too")
     parser.add_argument("--arc", default=None, metavar="JSON", help="a report of scene_accuracy.py --cut-edge arc: "
                         "its runs' errors against the corrected extrapolation")
+    parser.add_argument("--levels", type=int, choices=(3, 4), default=4, help="extrapolate from the report's first "
+                        "LEVELS levels (the three finest of them); the finer runs are checks of the prediction")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)
     parser.add_argument("--json", default=None)
     parser.add_argument("--quick", action="store_true", help="the sensitivity at the scene's resolution over 0.1 s "
@@ -207,7 +210,7 @@ def main(argv=None):
         for name, s in sens["slopes"].items():
             say(f"  {name}: slope {s['slope']:.4g} per unit ratio ({s['relative_slope']:.3g} of itself; one-sided "
                 f"{s['left']:.4g}, {s['right']:.4g})")
-        rows, refs, raw_refs = corrected(resolution_runs(report, args.runs), sens["slopes"])
+        rows, refs, raw_refs = corrected(resolution_runs(report, args.runs), sens["slopes"], args.levels)
     for r in rows:
         say(f"{r['resolution']}, rtol {r['rtol']:g}: {r['cut_points']} cut, ratio {r['ratio']:.4f}; corrected "
             + ", ".join(f"{k} {r['values'][k]:.6g} -> {v:.6g}" for k, v in r["corrected"].items())
@@ -233,7 +236,7 @@ def main(argv=None):
             say(f"arc cut, {r['resolution']}, rtol {r['rtol']:g}: {r['observable']} {r['value']:.6g}, "
                 f"{arc_rows[-1]['error_vs_corrected_extrapolation']:.2%} from the corrected extrapolation")
     if args.json:
-        save_json_atomic(args.json, {"sector": SECTOR, "quick": args.quick, "report": args.report,
+        save_json_atomic(args.json, {"sector": SECTOR, "quick": args.quick, "report": args.report, "levels": args.levels,
                                      "sensitivity": sens, "rows": rows, "references": refs,
                                      "uncorrected_references": raw_refs, "arc": arc_rows})
         say(f"wrote {args.json}")

@@ -263,6 +263,12 @@ def test_bleb_cut_correction_recovers_a_smooth_limit():
     nxt = refs["x"]["next_level"]  # the fourth level, as it would be run (its cut's term put back)
     assert nxt["resolution"] == "2136 points, 512²"
     assert math.isclose(nxt["value"], limit + 0.8 / 64 + slope * (cut.cut_ratio(2136)[1] - 1))
+    runs["2136 points, 512²", 2136, 512, 1e-2] = {"values": {"x": nxt["value"]}, "wall_s": 1.0, "steps": 1}
+    rows, refs, _ = cut.corrected(runs, {"x": {"slope": slope}}, levels=3)  # the fourth level run: a check
+    fourth = next(r for r in rows if r["points"] == 2136)
+    assert not fourth["on_level"] and math.isclose(fourth["predicted"]["x"], fourth["corrected"]["x"])
+    assert "next_level" not in refs["x"]
+    assert math.isclose(cut.corrected(runs, {"x": {"slope": slope}})[1]["x"]["extrapolated"], limit)  # from all four
 
 
 def test_bleb_cut_quick(tmp_path):
