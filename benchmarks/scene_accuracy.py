@@ -12,7 +12,8 @@ Each configuration is one run of the demo in a process of its own, one after the
 * **the bleb** at three resolutions (four with ``--levels 4``), each the one before with twice the points
   on the membrane, the cortex and the cytoskeleton's boundary and twice the grid points along each axis
   (the scene's 267 and 64², then 534 and 128², 1068 and 256², 2136 and 512²), and at the
-  error-controlled scheme's tolerances;
+  error-controlled scheme's tolerances; with the fourth level, one run between it and the third (1602
+  points on 384², not a level: a check of the extrapolation from the three below);
 * **the crawl** at the scene's tolerance, looser and tighter; refined in both grid and mesh, twice (128²
   and the mesh of half the edge, 4.685 µm, with the active tension per link halved, which keeps the
   active stress: a line of the network is crossed by twice as many links; then 256², 2.3425 µm and a
@@ -66,6 +67,8 @@ BLEB_RTOLS = {0: (3e-2, 1e-2, 1e-3, 1e-4), 1: (1e-2, 1e-3), 2: (1e-3,), 3: (1e-2
 # (the fourth level at the scene's: at the two coarsest levels 1e-2 and 1e-3 differ by at most 1.4e-5 of the
 # jump, 5e-5 of the tip and 1e-3 of the peak time, the levels by percent, and 1e-2 saves some of the hours)
 BLEB_SCENE = (0, 1e-2)
+BLEB_BETWEEN = (((1602, 384), 1e-2),)  # with --levels 4: a run between the 1068- and the 2136-point levels, not
+# one of them (a check of the extrapolation from the three below it; benchmarks/bleb_cut.py)
 CRAWL_RUNS = (  # (label, sets, rtol); the scene: the mirror mesh of edge 9.37 µm, 64², rtol 4e-4
     ("64², edge 9.37", (), 4e-3), ("64², edge 9.37", (), 1e-3), ("64², edge 9.37", (), 4e-4),
     ("64², edge 9.37", (), 2e-4),  # (at 1e-4 the first steps need dt below the floor of 1e-9 of the 200 s)
@@ -92,14 +95,15 @@ def peak_time(t, y):
 
 
 def bleb_label(level):
-    points, N = BLEB_LEVELS[level]
+    """A resolution's label: of a level of the study (its number) or of any (points, N)."""
+    points, N = BLEB_LEVELS[level] if isinstance(level, int) else level
     return f"{points} points, {N}²"
 
 
 def bleb_run(level, rtol, t_end, folder, sample, cut=None, cut_edge="points"):
-    """One bleb run of the study (``cut``: another half-angle of the links' cut sector, benchmarks/bleb_cut.py;
-    ``cut_edge``: the scene's links.cut_edge)."""
-    points, N = BLEB_LEVELS[level]
+    """One bleb run of the study at a level (its number) or any (points, N) (``cut``: another half-angle of
+    the links' cut sector, benchmarks/bleb_cut.py; ``cut_edge``: the scene's links.cut_edge)."""
+    points, N = BLEB_LEVELS[level] if isinstance(level, int) else level
     sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
             f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
     sets += [f"links.0.remove_sector={cut!r}"] if cut is not None else []
@@ -285,7 +289,8 @@ def main(argv=None):
     parser = ArgumentParser(prog="scene_accuracy.py", description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", choices=("bleb", "crawl"), default=["bleb", "crawl"])
     parser.add_argument("--levels", type=int, choices=(2, 3, 4), default=3, help="the bleb's resolutions (default 3; "
-                        "the fourth, 2136 points and 512², takes hours)")
+                        "the fourth, 2136 points and 512², takes hours, and adds a run between it and the third, "
+                        "1602 points on 384²)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="runs side by side (2: their wall "
                         "times then share the machine)")
     parser.add_argument("--cut-edge", choices=("points", "arc"), default="points", help="the bleb's links.cut_edge "
@@ -323,8 +328,9 @@ def main(argv=None):
             t_end, sample = (0.1, 0.01) if args.quick else (20.0, 0.01)
             plan = {0: (1e-2, 1e-3)} if args.quick else {k: v for k, v in BLEB_RTOLS.items() if k < args.levels}
             runs = runs_of(resumed, "bleb")
-            configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols
-                       if (bleb_label(level), rtol) not in runs]
+            configs = [(level, rtol) for level, rtols in plan.items() for rtol in rtols]
+            configs += list(BLEB_BETWEEN) if args.levels == 4 and not args.quick else []
+            configs = [(level, rtol) for level, rtol in configs if (bleb_label(level), rtol) not in runs]
             with ThreadPoolExecutor(args.jobs) as pool:
                 done = pool.map(lambda c: (c[1], *bleb_run(c[0], c[1], t_end, folder, sample, cut_edge=args.cut_edge)),
                                 configs)
