@@ -173,6 +173,56 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
     return rows, refs, raw_refs
 
 
+def plot(rows, refs, arc_rows, path):
+    """Each observable's error against the corrected extrapolation over the point count: the runs as cut
+    (by points), corrected to the sector's cut, and cut by arc; the runs beside the levels hollow."""
+    import matplotlib  # only where a figure is asked for
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n, ref in refs.items() if ref["extrapolated"] is not None]
+    fig, axes = plt.subplots(1, max(len(names), 1), figsize=(4.4 * max(len(names), 1), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        ref = refs[name]
+        x = ref["extrapolated"]
+        tight = {}
+        for r in rows:  # the tightest tolerance of each resolution
+            if r["resolution"] not in tight or r["rtol"] < tight[r["resolution"]]["rtol"]:
+                tight[r["resolution"]] = r
+        mine = sorted(tight.values(), key=lambda r: r["points"])
+        for key, marker, label in (("values", "o", "cut by points"), ("corrected", "s", "corrected to the sector")):
+            for on, fill in ((True, None), (False, "none")):
+                sel = [r for r in mine if r["on_level"] == on]
+                if sel:
+                    ax.loglog([r["points"] for r in sel], [max(abs(r[key][name] - x) / abs(x), 1e-6) for r in sel],
+                              marker + ("-" if on else ""), mfc=fill, color="C0" if key == "values" else "C1",
+                              label=label + ("" if on else " (beside the levels)"))
+        arc = {}
+        for r in arc_rows:
+            if r["observable"] == name and (r["resolution"] not in arc or r["rtol"] < arc[r["resolution"]]["rtol"]):
+                arc[r["resolution"]] = r
+        if arc:
+            pts = sorted((int(k.split()[0]), r["error_vs_corrected_extrapolation"]) for k, r in arc.items())
+            ax.loglog(*zip(*pts), "^-", color="C2", label="cut by arc")
+        finest = max(r["points"] for r in mine if r["on_level"])
+        e = abs(next(r for r in mine if r["points"] == finest)["corrected"][name] - x) / abs(x)
+        p = np.array([min(r["points"] for r in mine), finest])
+        ax.loglog(p, e * (finest / p) ** ref["observed_order"], ":", color="gray", lw=1,
+                  label=f"order {ref['observed_order']:.2f}")
+        for need in (1e-2, 1e-3):
+            ax.axhline(need, color="gray", ls="--", lw=0.8)
+        ticks = sorted({r["points"] for r in mine})
+        ax.set_xticks(ticks, [str(t) for t in ticks], fontsize=7)
+        ax.minorticks_off()
+        ax.set(xlabel="points on each curve (the grid refined with them)",
+               ylabel="relative error against the corrected extrapolation", title=f"{name}: {x:.4g}")
+        ax.legend(fontsize=6)
+        ax.yaxis.label.set_size(8)
+    fig.tight_layout()
+    study.save_figure_atomic(fig, path)
+
+
 def main(argv=None):
     parser = ArgumentParser(prog="bleb_cut.py", description=__doc__.splitlines()[0])
     parser.add_argument("--level", type=int, choices=(0, 1, 2), default=1,
@@ -188,6 +238,7 @@ def main(argv=None):
                         "LEVELS levels (the three finest of them); the finer runs are checks of the prediction")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=1)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--png", default=None)
     parser.add_argument("--quick", action="store_true", help="the sensitivity at the scene's resolution over 0.1 s "
                         "(the interface, not the study)")
     args = parser.parse_args(argv)
@@ -240,6 +291,9 @@ def main(argv=None):
                                      "sensitivity": sens, "rows": rows, "references": refs,
                                      "uncorrected_references": raw_refs, "arc": arc_rows})
         say(f"wrote {args.json}")
+    if args.png:
+        plot(rows, refs, arc_rows, args.png)
+        say(f"wrote {args.png}")
     return 0
 
 

@@ -288,7 +288,9 @@ def test_bleb_cut_quick(tmp_path):
     committed = json.loads((ROOT / "benchmarks" / "reports" / "scene_accuracy_bleb.json").read_text())
     arc = tmp_path / "arc.json"
     arc.write_text(json.dumps(committed | {"cut_edge": "arc"}))
-    assert study.main(["--quick", "--runs", str(kept), "--arc", str(arc), "--json", str(path)]) == 0
+    png = tmp_path / "cut.png"
+    assert study.main(["--quick", "--runs", str(kept), "--arc", str(arc), "--json", str(path), "--png", str(png)]) == 0
+    assert png.stat().st_size > 10_000
     again = json.loads(path.read_text())
     extrapolated = {n for n, ref in again["references"].items() if ref["extrapolated"] is not None}
     assert extrapolated and {r["observable"] for r in again["arc"]} == extrapolated  # the rest: nothing to measure by
