@@ -392,6 +392,7 @@ from fem_poroib.stepping.interrupts import Interrupts
 
 path = Path(sys.argv[1]) / f"rank{MPI.COMM_WORLD.rank}.npz"
 files.save_bytes_atomic(path, b"the previous checkpoint")
+MPI.COMM_WORLD.Barrier()  # every rank's previous checkpoint is written before any rank is signalled
 
 def write(fh):
     fh.write(bytes(738_000))  # the checkpoint half written, when
