@@ -14,7 +14,8 @@ narrowed by one point on each side and widened by one (the half-angle set halfwa
 points' angles), and takes the slope of each observable against the cut's arc over the sector's
 (the two one-sided slopes are given too: their difference says how linear it is).  With ``--arc``, the runs
 of ``scene_accuracy.py --cut-edge arc`` (links.cut_edge = "arc": the links at the sector's edges keep the
-share of their stiffness outside it) are measured against the corrected extrapolation.  Each run of the
+share of their stiffness outside it) are measured against the corrected extrapolation (an observable the
+levels do not extrapolate, against the finest corrected run).  Each run of the
 resolution study (a report of ``scene_accuracy.py``, and the summaries kept in ``--runs`` of runs
 between its levels) is then **corrected to the sector's arc**, value − slope · (ratio − 1), and the
 corrected levels are extrapolated as the study does (Richardson from the observed ratio of the
@@ -45,6 +46,7 @@ from fem_poroib.io import save_json_atomic  # noqa: E402
 from fem_poroib.structures import Curve  # noqa: E402
 
 SECTOR = 11 * math.pi / 160  # the scenes' links.remove_sector
+SCENE_RTOL = 1e-2  # the scenes' tolerance (demos/bleb_poroelastic*.toml)
 CORTEX = ((15.0, 15.0), 9.99)  # the link's curve a, about whose centre the sector is taken
 KEPT = re.compile(r"bleb_(\d+)_(\d+)_([0-9.e-]+)_20s_0\.01\.json$")  # scene_accuracy's kept 20 s runs
 
@@ -148,14 +150,12 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
     _, refs = study.rows_of("bleb", fixed, level_labels)
     for r in rows:
         r["error_vs_extrapolated"] = {}
-        for name, ref in refs.items():
-            x = ref["extrapolated"]
-            if x is None:
-                continue
+        for name, ref in refs.items():  # no extrapolation: against the finest corrected run (its "against")
+            x = ref["value"] if ref["extrapolated"] is None else ref["extrapolated"]
             finest = next(f for f in rows if (f["resolution"], f["rtol"]) == (ref["resolution"], ref["rtol"]))
             r["error_vs_extrapolated"][name] = {"raw": abs(r["values"][name] - x) / abs(x),
                                                 "corrected": abs(r["corrected"][name] - x) / abs(x)}
-            if not r["on_level"]:  # the error at the finest level, carried to this spacing at the observed order
+            if not r["on_level"] and ref["extrapolated"] is not None:  # the error at the finest level, carried to this spacing at the observed order
                 e = finest["corrected"][name] - x
                 predicted = x + e * (finest["points"] / r["points"]) ** ref["observed_order"]
                 r.setdefault("predicted", {})[name] = predicted
@@ -265,7 +265,8 @@ def main(argv=None):
     for r in rows:
         say(f"{r['resolution']}, rtol {r['rtol']:g}: {r['cut_points']} cut, ratio {r['ratio']:.4f}; corrected "
             + ", ".join(f"{k} {r['values'][k]:.6g} -> {v:.6g}" for k, v in r["corrected"].items())
-            + ("" if r["on_level"] else "; predicted " + ", ".join(f"{v:.6g}" for v in r.get("predicted", {}).values())))
+            + ("" if r["on_level"] else "; predicted " + ", ".join(
+                f"{v:.6g} ({abs(r['corrected'][k] - v) / abs(v):.2%} off)" for k, v in r.get("predicted", {}).items())))
     for name, ref in refs.items():
         raw = raw_refs[name]
         say(f"{name}: corrected, " + (f"extrapolated {ref['extrapolated']:.6g} (observed order "
@@ -276,16 +277,26 @@ def main(argv=None):
         if "next_level" in ref:
             n = ref["next_level"]
             say(f"  predicted at {n['resolution']}: {n['value']:.6g} ({n['corrected']:.6g} corrected)")
+        scene = next((r for r in rows if r["points"] == study.BLEB_LEVELS[0][0] and r["rtol"] == SCENE_RTOL
+                      and r["on_level"]), None) if not args.quick else None
+        if scene is not None:
+            say(f"  the scene ({scene['resolution']}, rtol {scene['rtol']:g}) as run: "
+                f"{scene['error_vs_extrapolated'][name]['raw']:.2%} from "
+                + ("the corrected extrapolation" if ref["extrapolated"] is not None else
+                   f"the corrected run at {ref['resolution']}"))
     arc_rows = []
     for r in arc["rows"] if arc else ():
-        x = refs.get(r["observable"], {}).get("extrapolated")
-        if r["scene"] != "bleb" or x is None:
+        ref = refs.get(r["observable"])
+        if r["scene"] != "bleb" or ref is None:
             continue
+        # an observable the corrected levels do not extrapolate: against its finest corrected run
+        x, against = ((ref["extrapolated"], "the corrected extrapolation") if ref["extrapolated"] is not None
+                      else (ref["value"], f"the corrected run at {ref['resolution']}"))
         arc_rows.append({k: r[k] for k in ("observable", "resolution", "rtol", "value", "wall_s", "steps")}
-                        | {"error_vs_corrected_extrapolation": abs(r["value"] - x) / abs(x)})
+                        | {"against": against, "error_vs_corrected_extrapolation": abs(r["value"] - x) / abs(x)})
         if r["rtol"] == min(q["rtol"] for q in arc["rows"] if q["resolution"] == r["resolution"]):
             say(f"arc cut, {r['resolution']}, rtol {r['rtol']:g}: {r['observable']} {r['value']:.6g}, "
-                f"{arc_rows[-1]['error_vs_corrected_extrapolation']:.2%} from the corrected extrapolation")
+                f"{arc_rows[-1]['error_vs_corrected_extrapolation']:.2%} from {against}")
     if args.json:
         save_json_atomic(args.json, {"sector": SECTOR, "quick": args.quick, "report": args.report, "levels": args.levels,
                                      "sensitivity": sens, "rows": rows, "references": refs,

@@ -292,10 +292,12 @@ def test_bleb_cut_quick(tmp_path):
     assert study.main(["--quick", "--runs", str(kept), "--arc", str(arc), "--json", str(path), "--png", str(png)]) == 0
     assert png.stat().st_size > 10_000
     again = json.loads(path.read_text())
-    extrapolated = {n for n, ref in again["references"].items() if ref["extrapolated"] is not None}
-    assert extrapolated and {r["observable"] for r in again["arc"]} == extrapolated  # the rest: nothing to measure by
-    for r in again["arc"]:
-        x = again["references"][r["observable"]]["extrapolated"]
+    assert {r["observable"] for r in again["arc"]} == set(again["references"])
+    for r in again["arc"]:  # against the extrapolation, or where there is none the finest corrected run
+        ref = again["references"][r["observable"]]
+        x = ref["value"] if ref["extrapolated"] is None else ref["extrapolated"]
+        assert r["against"] == ("the corrected extrapolation" if ref["extrapolated"] is not None else
+                                f"the corrected run at {ref['resolution']}")
         assert math.isclose(r["error_vs_corrected_extrapolation"], abs(r["value"] - x) / abs(x))
     with pytest.raises(ParameterError, match="^arc: must be a report of scene_accuracy.py --cut-edge arc"):
         study.main(["--quick", "--runs", str(kept), "--arc", str(ROOT / "benchmarks" / "reports" /
