@@ -96,7 +96,7 @@ docs: setup
 #   ball_poroelastic.png            demos/ball_in_flow.py --model poroelastic --N 16 --t-end 0.5    8
 #   pareto.png                      benchmarks/pareto.py (every integrator, 2-D and 3-D)         2090
 #   scene_accuracy.png              benchmarks/scene_accuracy.py, the bleb then the crawl        4340
-#   bleb_cut.png                    benchmarks/bleb_cut.py (the cut's sensitivity, 3 runs)        167
+#   bleb_cut.png                    benchmarks/bleb_cut.py (the cut's sensitivity, 3 runs)        134
 FIGURES := docs/figures
 FIGURES_RUN := out/figures
 figures: setup

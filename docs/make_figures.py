@@ -50,7 +50,7 @@ PLAN = {
                    + [["demos/bleb3d.py", "--plot", *(f"{{work}}/bleb3d_{m}_{i}.json" for m in ("viscous", "poroelastic")
                                                       for i in ("ablation", "detachment")), "--out", "{work}"]],
                    "bleb3d.png"),
-    "bleb_cut.png": ([["benchmarks/bleb_cut.py", "--report", "benchmarks/reports/scene_accuracy_bleb.json", "--arc",
+    "bleb_cut.png": ([["benchmarks/bleb_cut.py", "--report", "benchmarks/reports/scene_accuracy_bleb_4levels.json", "--arc",
                        "benchmarks/reports/scene_accuracy_bleb_arc.json", "--runs", "{work}/bleb_cut", "--png",
                        "{work}/bleb_cut.png"]], "bleb_cut.png"),
     "bleb_scaling.png": ([["benchmarks/bleb_scaling.py", "--json", "{work}/bleb_scaling.json", "--png",
