@@ -264,11 +264,14 @@ def plot(rows, references, path):
         key = "error" if ref["extrapolated"] is None else "error_vs_extrapolated"  # the reference is a point too then
         mine = [r for r in rows if r["scene"] == scene and r["observable"] == name
                 and (key == "error_vs_extrapolated" or not r["is_reference"])]
-        resolutions = list(dict.fromkeys(r["resolution"] for r in mine))
+        # a resolution's marker and colour the same in every panel, its reference's (not drawn) among them
+        resolutions = list(dict.fromkeys(r["resolution"] for r in rows if r["scene"] == scene))
         for i, res in enumerate(resolutions):
             sel = sorted((r for r in mine if r["resolution"] == res), key=lambda r: r["wall_s"])
+            if not sel:
+                continue
             ax.loglog([r["wall_s"] for r in sel], [max(r[key], 1e-7) for r in sel], "os^Dv"[i % 5] + "-",
-                      label=res)
+                      color=f"C{i % 10}", label=res)
             for r in sel:
                 ax.annotate(f"{r['rtol']:g}", (r["wall_s"], max(r[key], 1e-7)), fontsize=6,
                             textcoords="offset points", xytext=(3, 3))
