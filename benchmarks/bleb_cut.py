@@ -155,7 +155,8 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
             finest = next(f for f in rows if (f["resolution"], f["rtol"]) == (ref["resolution"], ref["rtol"]))
             r["error_vs_extrapolated"][name] = {"raw": abs(r["values"][name] - x) / abs(x),
                                                 "corrected": abs(r["corrected"][name] - x) / abs(x)}
-            if not r["on_level"] and ref["extrapolated"] is not None:  # the error at the finest level, carried to this spacing at the observed order
+            # the error at the finest level, carried to this spacing at the observed order
+            if not r["on_level"] and ref["extrapolated"] is not None:
                 e = finest["corrected"][name] - x
                 predicted = x + e * (finest["points"] / r["points"]) ** ref["observed_order"]
                 r.setdefault("predicted", {})[name] = predicted
@@ -171,6 +172,13 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
         ref["next_level"] = {"resolution": study.bleb_label(finest + 1), "corrected": value,
                              "value": value + slopes[name]["slope"] * (cut_ratio(points)[1] - 1)}
     return rows, refs, raw_refs
+
+
+def measured_against(ref):
+    """What an observable's errors are measured against: its corrected extrapolation, or where the corrected
+    levels do not extrapolate it, its finest corrected run."""
+    return ("the corrected extrapolation" if ref["extrapolated"] is not None
+            else f"the corrected run at {ref['resolution']}")
 
 
 def plot(rows, refs, arc_rows, path):
@@ -281,17 +289,13 @@ def main(argv=None):
                       and r["on_level"]), None) if not args.quick else None
         if scene is not None:
             say(f"  the scene ({scene['resolution']}, rtol {scene['rtol']:g}) as run: "
-                f"{scene['error_vs_extrapolated'][name]['raw']:.2%} from "
-                + ("the corrected extrapolation" if ref["extrapolated"] is not None else
-                   f"the corrected run at {ref['resolution']}"))
+                f"{scene['error_vs_extrapolated'][name]['raw']:.2%} from {measured_against(ref)}")
     arc_rows = []
     for r in arc["rows"] if arc else ():
         ref = refs.get(r["observable"])
         if r["scene"] != "bleb" or ref is None:
             continue
-        # an observable the corrected levels do not extrapolate: against its finest corrected run
-        x, against = ((ref["extrapolated"], "the corrected extrapolation") if ref["extrapolated"] is not None
-                      else (ref["value"], f"the corrected run at {ref['resolution']}"))
+        x, against = ref["value"] if ref["extrapolated"] is None else ref["extrapolated"], measured_against(ref)
         arc_rows.append({k: r[k] for k in ("observable", "resolution", "rtol", "value", "wall_s", "steps")}
                         | {"against": against, "error_vs_corrected_extrapolation": abs(r["value"] - x) / abs(x)})
         if r["rtol"] == min(q["rtol"] for q in arc["rows"] if q["resolution"] == r["resolution"]):
