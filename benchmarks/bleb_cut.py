@@ -150,8 +150,8 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
     _, refs = study.rows_of("bleb", fixed, level_labels)
     for r in rows:
         r["error_vs_extrapolated"] = {}
-        for name, ref in refs.items():  # no extrapolation: against the finest corrected run (its "against")
-            x = ref["value"] if ref["extrapolated"] is None else ref["extrapolated"]
+        for name, ref in refs.items():
+            x, _ = measured_against(ref)
             finest = next(f for f in rows if (f["resolution"], f["rtol"]) == (ref["resolution"], ref["rtol"]))
             r["error_vs_extrapolated"][name] = {"raw": abs(r["values"][name] - x) / abs(x),
                                                 "corrected": abs(r["corrected"][name] - x) / abs(x)}
@@ -175,10 +175,20 @@ def corrected(runs, slopes, levels=len(study.BLEB_LEVELS)):
 
 
 def measured_against(ref):
-    """What an observable's errors are measured against: its corrected extrapolation, or where the corrected
-    levels do not extrapolate it, its finest corrected run."""
-    return ("the corrected extrapolation" if ref["extrapolated"] is not None
-            else f"the corrected run at {ref['resolution']}")
+    """What an observable's errors are measured against, (value, its name): its corrected extrapolation, or
+    where the corrected levels do not extrapolate it, its finest corrected run."""
+    if ref["extrapolated"] is not None:
+        return ref["extrapolated"], "the corrected extrapolation"
+    return ref["value"], f"the corrected run at {ref['resolution']}"
+
+
+def tightest(rows):
+    """The run of each resolution at its tightest tolerance."""
+    out = {}
+    for r in rows:
+        if r["resolution"] not in out or r["rtol"] < out[r["resolution"]]["rtol"]:
+            out[r["resolution"]] = r
+    return out
 
 
 def plot(rows, refs, arc_rows, path):
@@ -191,32 +201,25 @@ def plot(rows, refs, arc_rows, path):
 
     names = [n for n, ref in refs.items() if ref["extrapolated"] is not None]
     fig, axes = plt.subplots(1, max(len(names), 1), figsize=(4.4 * max(len(names), 1), 3.8), squeeze=False)
+    mine = sorted(tightest(rows).values(), key=lambda r: r["points"])
     for ax, name in zip(axes[0], names):
         ref = refs[name]
         x = ref["extrapolated"]
-        tight = {}
-        for r in rows:  # the tightest tolerance of each resolution
-            if r["resolution"] not in tight or r["rtol"] < tight[r["resolution"]]["rtol"]:
-                tight[r["resolution"]] = r
-        mine = sorted(tight.values(), key=lambda r: r["points"])
-        for key, marker, label in (("values", "o", "cut by points"), ("corrected", "s", "corrected to the sector")):
+        for key, marker, label in (("raw", "o", "cut by points"), ("corrected", "s", "corrected to the sector")):
             for on, fill in ((True, None), (False, "none")):
                 sel = [r for r in mine if r["on_level"] == on]
                 if sel:
-                    ax.loglog([r["points"] for r in sel], [max(abs(r[key][name] - x) / abs(x), 1e-6) for r in sel],
-                              marker + ("-" if on else ""), mfc=fill, color="C0" if key == "values" else "C1",
+                    ax.loglog([r["points"] for r in sel], [max(r["error_vs_extrapolated"][name][key], 1e-6)
+                                                           for r in sel],
+                              marker + ("-" if on else ""), mfc=fill, color="C0" if key == "raw" else "C1",
                               label=label + ("" if on else " (beside the levels)"))
-        arc = {}
-        for r in arc_rows:
-            if r["observable"] == name and (r["resolution"] not in arc or r["rtol"] < arc[r["resolution"]]["rtol"]):
-                arc[r["resolution"]] = r
+        arc = tightest([r for r in arc_rows if r["observable"] == name])
         if arc:
             pts = sorted((int(k.split()[0]), r["error_vs_corrected_extrapolation"]) for k, r in arc.items())
             ax.loglog(*zip(*pts), "^-", color="C2", label="cut by arc")
         finest = max(r["points"] for r in mine if r["on_level"])
-        e = abs(next(r for r in mine if r["points"] == finest)["corrected"][name] - x) / abs(x)
         p = np.array([min(r["points"] for r in mine), finest])
-        ax.loglog(p, e * (finest / p) ** ref["observed_order"], ":", color="gray", lw=1,
+        ax.loglog(p, ref["reference_error"] * (finest / p) ** ref["observed_order"], ":", color="gray", lw=1,
                   label=f"order {ref['observed_order']:.2f}")
         for need in (1e-2, 1e-3):
             ax.axhline(need, color="gray", ls="--", lw=0.8)
@@ -275,6 +278,8 @@ def main(argv=None):
             + ", ".join(f"{k} {r['values'][k]:.6g} -> {v:.6g}" for k, v in r["corrected"].items())
             + ("" if r["on_level"] else "; predicted " + ", ".join(
                 f"{v:.6g} ({abs(r['corrected'][k] - v) / abs(v):.2%} off)" for k, v in r.get("predicted", {}).items())))
+    scene = None if args.quick else next((r for r in rows if r["points"] == study.BLEB_LEVELS[0][0]
+                                          and r["rtol"] == SCENE_RTOL and r["on_level"]), None)
     for name, ref in refs.items():
         raw = raw_refs[name]
         say(f"{name}: corrected, " + (f"extrapolated {ref['extrapolated']:.6g} (observed order "
@@ -285,22 +290,21 @@ def main(argv=None):
         if "next_level" in ref:
             n = ref["next_level"]
             say(f"  predicted at {n['resolution']}: {n['value']:.6g} ({n['corrected']:.6g} corrected)")
-        scene = next((r for r in rows if r["points"] == study.BLEB_LEVELS[0][0] and r["rtol"] == SCENE_RTOL
-                      and r["on_level"]), None) if not args.quick else None
         if scene is not None:
             say(f"  the scene ({scene['resolution']}, rtol {scene['rtol']:g}) as run: "
-                f"{scene['error_vs_extrapolated'][name]['raw']:.2%} from {measured_against(ref)}")
+                f"{scene['error_vs_extrapolated'][name]['raw']:.2%} from {measured_against(ref)[1]}")
     arc_rows = []
     for r in arc["rows"] if arc else ():
         ref = refs.get(r["observable"])
         if r["scene"] != "bleb" or ref is None:
             continue
-        x, against = ref["value"] if ref["extrapolated"] is None else ref["extrapolated"], measured_against(ref)
+        x, against = measured_against(ref)
         arc_rows.append({k: r[k] for k in ("observable", "resolution", "rtol", "value", "wall_s", "steps")}
                         | {"against": against, "error_vs_corrected_extrapolation": abs(r["value"] - x) / abs(x)})
-        if r["rtol"] == min(q["rtol"] for q in arc["rows"] if q["resolution"] == r["resolution"]):
-            say(f"arc cut, {r['resolution']}, rtol {r['rtol']:g}: {r['observable']} {r['value']:.6g}, "
-                f"{arc_rows[-1]['error_vs_corrected_extrapolation']:.2%} from {against}")
+    for name in dict.fromkeys(r["observable"] for r in arc_rows):
+        for r in tightest(q for q in arc_rows if q["observable"] == name).values():
+            say(f"arc cut, {r['resolution']}, rtol {r['rtol']:g}: {name} {r['value']:.6g}, "
+                f"{r['error_vs_corrected_extrapolation']:.2%} from {r['against']}")
     if args.json:
         save_json_atomic(args.json, {"sector": SECTOR, "quick": args.quick, "report": args.report, "levels": args.levels,
                                      "sensitivity": sens, "rows": rows, "references": refs,

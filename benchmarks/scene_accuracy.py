@@ -94,16 +94,21 @@ def peak_time(t, y):
     return float(t[k] + shift * (t[k + 1] - t[k - 1]) / 2)
 
 
+def bleb_resolution(level):
+    """(points, N) of a level of the study (its number), or the (points, N) given."""
+    return BLEB_LEVELS[level] if isinstance(level, int) else level
+
+
 def bleb_label(level):
     """A resolution's label: of a level of the study (its number) or of any (points, N)."""
-    points, N = BLEB_LEVELS[level] if isinstance(level, int) else level
+    points, N = bleb_resolution(level)
     return f"{points} points, {N}²"
 
 
 def bleb_run(level, rtol, t_end, folder, sample, cut=None, cut_edge="points"):
     """One bleb run of the study at a level (its number) or any (points, N) (``cut``: another half-angle of
     the links' cut sector, benchmarks/bleb_cut.py; ``cut_edge``: the scene's links.cut_edge)."""
-    points, N = BLEB_LEVELS[level] if isinstance(level, int) else level
+    points, N = bleb_resolution(level)
     sets = [f"curves.membrane.points={points}", f"curves.cortex.points={points}",
             f"networks.cytoskeleton.boundary_points={points}", f"fluid.N={N}"]
     sets += [f"links.0.remove_sector={cut!r}"] if cut is not None else []
@@ -321,8 +326,9 @@ def main(argv=None):
                 rows += r
     resumed = read_report(args.resume, "resume", "must be a report this script wrote (--json)") if args.resume \
         else {"rows": []}
-    check(not args.resume or resumed.get("cut_edge", "points") == args.cut_edge, "resume", f"holds runs of links.cut_edge = "
-          f"{resumed.get('cut_edge', 'points')!r}, not of --cut-edge {args.cut_edge}", args.resume)
+    resumed_edge = resumed.get("cut_edge", "points")
+    check(not args.resume or resumed_edge == args.cut_edge, "resume",
+          f"holds runs of links.cut_edge = {resumed_edge!r}, not of --cut-edge {args.cut_edge}", args.resume)
     if args.runs:
         make_runs_folder(args.runs)
     with (contextlib.nullcontext(args.runs) if args.runs else tempfile.TemporaryDirectory(prefix="fem_poroib_scenes_")
